@@ -16,7 +16,8 @@ from morphjax.case import load_case
 from morphjax.equilibrium import StructureParams, expand, solve_structure, structural_residual
 from morphjax.model import Loads, build_model
 from morphjax.structure.assembly import element_stiffness, update_state
-from morphjax.structure.element import force_and_tangent, local_stiffness
+from morphjax.rotations import skew
+from morphjax.structure.element import force_and_tangent, internal_force, local_stiffness
 from morphjax.studies import beams
 
 N = 20  # one mesh for most tests: one compilation
@@ -222,3 +223,95 @@ def test_mesh_convergence_rate():
         errors.append(abs(r["tip"]["position"][2] - w))
     rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all(rates > 1.8), (errors, rates)
+
+
+def autodiff_force_and_tangent(x1, x2, R1, R2, T0, l0, K):
+    """The definition: forces = jax.grad of the strain energy, tangent = jax.jacfwd of those forces, both with
+    respect to (du1, dtheta1, du2, dtheta2), spatial rotation increments."""
+    def spin(v):  # exp(v) to second order: exact first derivatives at v = 0
+        return jnp.eye(3) + skew(v) + 0.5 * skew(v) @ skew(v)
+
+    def force_after(dp):
+        return internal_force(x1 + dp[0:3], x2 + dp[6:9], spin(dp[3:6]) @ R1, spin(dp[9:12]) @ R2, T0, l0, K)
+
+    zero = jnp.zeros(12)
+    return force_after(zero), jax.jacfwd(force_after)(zero)
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e-6, 1e-3, 0.05, 0.3])
+def test_analytic_element_tangent_equals_autodiff(scale):
+    """GXBeam-style element check: the closed-form forces and tangent of `force_and_tangent` equal jax.grad of
+    the energy and jax.jacfwd of those forces (1e-11 of the largest entry), from a straight stress-free
+    element (scale 0: the zero-rotation series branches) to local rotations of ~0.5 rad and 5% stretch,
+    with a full (coupled, tapered) section stiffness and a random element orientation."""
+    rng = np.random.default_rng(int(1e6 * scale) + 7)
+    n = 12
+    A = rng.normal(size=(n, 2, 6, 6))
+    C = jnp.asarray(np.einsum("neij,nekj->neik", A, A) + 6 * np.eye(6) * np.array([1e3, 1e3, 1e3, 1, 1, 1]))
+    l0 = jnp.asarray(rng.uniform(0.2, 1.0, n))
+    K = jax.vmap(local_stiffness)(C, l0)
+    Q = jnp.asarray(Rotation.random(n, random_state=rng.integers(1 << 30)).as_matrix())
+    T0 = jnp.stack([Q, Q @ jnp.asarray(Rotation.from_rotvec(0.1 * rng.normal(size=(n, 3))).as_matrix())], 1)
+    turn = lambda: jnp.asarray(Rotation.from_rotvec(scale * rng.normal(size=(n, 3))).as_matrix())  # noqa: E731
+    x1 = jnp.asarray(rng.normal(size=(n, 3)))
+    x2 = x1 + l0[:, None] * Q[:, :, 0] * (1 + 0.1 * scale) + scale * l0[:, None] * jnp.asarray(rng.normal(size=(n, 3)))
+    args = (x1, x2, turn(), turn(), T0, l0, K)
+    f, k = jax.jit(jax.vmap(force_and_tangent))(*args)
+    f_ad, k_ad = jax.jit(jax.vmap(autodiff_force_and_tangent))(*args)
+    assert jnp.max(jnp.abs(f - f_ad)) <= 1e-11 * jnp.max(jnp.abs(f_ad)) + 1e-12
+    assert jnp.max(jnp.abs(k - k_ad)) <= 1e-11 * jnp.max(jnp.abs(k_ad))
+
+
+def chain_matrix(rng, nodes, block=6):
+    """A random nonsymmetric block-tridiagonal (chain) matrix, 6 dofs per node."""
+    J = np.zeros((block * nodes, block * nodes))
+    for i in range(nodes):
+        s = slice(block * i, block * (i + 1))
+        J[s, s] = rng.normal(size=(block, block)) + 3 * np.eye(block)
+        if i:
+            t = slice(block * (i - 1), block * i)
+            J[s, t], J[t, s] = rng.normal(size=(block, block)), rng.normal(size=(block, block))
+    return J
+
+
+@pytest.mark.parametrize("nodes", [8, 13, 40, 41])
+def test_chain_solve_equals_dense_solve(nodes):
+    """The substructured solve of a chain Jacobian equals the dense solve, with the sign of det J, padding to
+    whole groups included; a matrix that is not a chain and a chain with a singular
+    substructure both go to dense LU (`linear_solve`), still exact."""
+    rng = np.random.default_rng(nodes)
+    solve = jax.jit(lambda J, b: solver.linear_solve(J, b, solver.Options()))
+    chain = jax.jit(lambda J, b: solver.chain_solve(J, b, solver.chain_group_size(J.shape[0])))
+    for _ in range(4):
+        J, b = chain_matrix(rng, nodes), rng.normal(size=6 * nodes)
+        x, sign, ok = chain(J, b)
+        assert bool(ok)
+        np.testing.assert_allclose(J @ np.asarray(x), b, atol=1e-10 * np.abs(b).max())
+        assert int(sign) == int(np.linalg.slogdet(J)[0])
+        x2, sign2 = solve(J, b)
+        np.testing.assert_allclose(np.asarray(x2), np.asarray(x), rtol=0, atol=1e-12 * np.abs(x).max())
+        assert int(sign2) == int(sign)
+    # not a chain: a coupling between the first and the last node
+    J[0, -1] = 2.0
+    x, sign = solve(J, b)
+    np.testing.assert_allclose(J @ np.asarray(x), b, atol=1e-10 * np.abs(b).max())
+    assert int(sign) == int(np.linalg.slogdet(J)[0])
+    # a singular interior block: the first dof of the first group coupled to its separator only (J regular)
+    J = chain_matrix(rng, nodes)
+    J[0, :] = 0.0
+    J[0, 6 * solver.chain_group_size(J.shape[0]) - 6] = 1.0
+    assert not bool(chain(J, b)[2])
+    x, sign = solve(J, b)
+    np.testing.assert_allclose(J @ np.asarray(x), b, atol=1e-10 * np.abs(b).max())
+    assert int(sign) == int(np.linalg.slogdet(J)[0])
+
+
+def test_chain_and_dense_solves_give_the_same_equilibrium(cantilever):
+    """The 20-element cantilever at P L^2/EI = 10 by the chain solve (default) and by dense LU: the same
+    equilibrium to round-off, in the same Newton iterations."""
+    loads = tip_loads(cantilever, force=(0, 0, 10.0))
+    auto = solve(cantilever, loads)
+    dense = solve(cantilever, loads, options=solver.Options(steps=1, linear_solver="lu"))
+    np.testing.assert_allclose(auto.state.x, dense.state.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(auto.state.R, dense.state.R, rtol=0, atol=1e-12)
+    assert int(auto.status.iterations) == int(dense.status.iterations)

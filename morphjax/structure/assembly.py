@@ -5,8 +5,9 @@ Global dofs: 6 per node, (du, dtheta) with dtheta a spatial rotation increment, 
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from morphjax.rotations import exp_so3
+from morphjax.rotations import exp_so3, skew
 from morphjax.structure.element import force_and_tangent, local_stiffness, strain_energy
 
 
@@ -51,28 +52,25 @@ def total_strain_energy(topology, beam, state):
     return jnp.sum(jax.vmap(strain_energy)(*_element_arrays(topology, beam, element_stiffness(beam), state)))
 
 
-def _nodal_load(dq, R, force, moment, follower_force, follower_moment):
-    Rn = exp_so3(dq[3:6]) @ R
-    return jnp.concatenate([force + Rn @ follower_force, moment + Rn @ follower_moment])
-
-
 def external_forces(loads, state):
     """Global nodal load vector (6 n_nodes,) and its load stiffness d(load)/d(dofs) (6 n_nodes, 6 n_nodes).
 
-    Dead loads are constant; follower loads R @ value turn with the node (their derivative is -[R value]x).
+    Dead loads are constant; follower loads R @ value turn with the node: d(R v)/d(dtheta) = -[R v]x for the
+    spatial rotation increment R -> exp(dtheta) R, so each node has the block [[0, -[R F]x], [0, -[R M]x]].
     """
-    args = (state.R, loads.force, loads.moment, loads.follower_force, loads.follower_moment)
-    zero = jnp.zeros((state.R.shape[0], 6))
-    f = jax.vmap(_nodal_load)(zero, *args).reshape(-1)
-    blocks = jax.vmap(jax.jacfwd(_nodal_load))(zero, *args)
+    fF = jnp.einsum("nij,nj->ni", state.R, loads.follower_force)
+    fM = jnp.einsum("nij,nj->ni", state.R, loads.follower_moment)
+    f = jnp.concatenate([loads.force + fF, loads.moment + fM], axis=-1).reshape(-1)
+    zero = jnp.zeros(fF.shape + (3,), f.dtype)
+    blocks = jnp.concatenate([jnp.concatenate([zero, -skew(fF)], -1), jnp.concatenate([zero, -skew(fM)], -1)], -2)
     return f, _block_diagonal(blocks)
 
 
 def _block_diagonal(blocks):
     """(n, 6, 6) blocks -> (6n, 6n) block-diagonal matrix."""
     n = blocks.shape[0]
-    eye = jnp.eye(n, dtype=blocks.dtype)
-    return jnp.einsum("ij,iab->iajb", eye, blocks).reshape(6 * n, 6 * n)
+    i = np.arange(n)
+    return jnp.zeros((n, 6, n, 6), blocks.dtype).at[i, :, i, :].set(blocks).reshape(6 * n, 6 * n)
 
 
 def update_state(state, dq):

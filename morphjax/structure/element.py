@@ -9,8 +9,12 @@ Corotational kinematics (paper eqs. 3-6): the rigid element frame Tr has its fir
 deformed element and its others set by the mean of the nodal triads' second axes (Battini & Pacoste); the local deformations are the elongation
 l - l0 and the nodal rotations theta_i = log(Tr^T T_i) of the triads T_i = R_i T0 in that frame. The strain
 energy is U = 1/2 d^T K d with d the end-2 deformation relative to end 1 in the rigid frame; internal forces are
-its gradient with respect to nodal translations and spatial rotation increments (R -> exp(dtheta) R), and the
-element tangent is the forward-mode derivative of those forces (`jax.jacfwd`).
+its gradient with respect to nodal translations and spatial rotation increments (R -> exp(dtheta) R).
+
+`force_and_tangent` evaluates the forces f = B^T K d and their consistent tangent k = B^T K B + G in closed form
+(B = dd/dq, G = d(B^T m)/dq at fixed m = K d), the variations of Battini & Pacoste (2002, section 3): equal to
+`jax.grad` of the energy and to `jax.jacfwd` of those forces to round-off (tests/test_beam.py), at a fraction
+of their cost (one Newton iteration evaluates every element's tangent; DESIGN.md section 7).
 """
 
 import numpy as np
@@ -89,11 +93,110 @@ def internal_force(x1, x2, R1, R2, T0, l0, K):
     return jax.grad(_perturbed_energy)(jnp.zeros(12), x1, x2, R1, R2, T0, l0, K)
 
 
+def _jinv_coefficients(x):
+    """c(x) = (1 - (t/2) cot(t/2)) / t^2 and dc/dx at x = t^2: the [theta]^2 coefficient of the inverse left
+    Jacobian of SO(3), J^-1(theta) = I - [theta]/2 + c [theta]^2. Series below t = 0.1 (Bernoulli numbers;
+    relative truncation error below 1e-16 there), double-`where` safe at zero."""
+    small = x < 1e-2
+    xs = jnp.where(small, 1.0, x)
+    t = jnp.sqrt(xs)
+    h = 0.5 * t / jnp.tan(0.5 * t)  # (t/2) cot(t/2)
+    dh = 0.5 / jnp.tan(0.5 * t) - 0.25 * t / jnp.sin(0.5 * t) ** 2  # dh/dt
+    c = (1.0 - h) / xs
+    dc = (-dh / xs - 2.0 * (1.0 - h) / (xs * t)) / (2.0 * t)
+    c_series = 1.0 / 12.0 + x * (1.0 / 720.0 + x * (1.0 / 30240.0 + x * (1.0 / 1209600.0 + x / 47900160.0)))
+    dc_series = 1.0 / 720.0 + x * (2.0 / 30240.0 + x * (3.0 / 1209600.0 + x * 4.0 / 47900160.0))
+    return jnp.where(small, c_series, c), jnp.where(small, dc_series, dc)
+
+
+def _outer(a, b):
+    return a[:, None] * b[None, :]
+
+
 def force_and_tangent(x1, x2, R1, R2, T0, l0, K):
-    """Internal forces (12,) and their consistent tangent (12, 12) by `jax.jacfwd` (paper eq. 5)."""
+    """Internal forces (12,) and their consistent tangent (12, 12) in closed form (paper eqs. 4-5).
 
-    def force_after(dp):
-        return internal_force(x1 + dp[0:3], x2 + dp[6:9], _spin(dp[3:6]) @ R1, _spin(dp[9:12]) @ R2, T0, l0, K)
+    Same arguments as `strain_energy`. Dofs dq = (du1, dw1, du2, dw2), dw_i spatial rotation increments
+    (T_i -> exp(dw_i) T_i). The rigid frame Tr = [r1 r2 r3] (`rigid_frame`) turns by the spin omega = Omega dq
+    (in Tr): omega_2, omega_3 from dr1 = (I - r1 r1^T)(du2 - du1) / l, omega_1 from keeping r3 . q = 0. The
+    local rotations theta_i = log(Tr^T T_i) vary as dtheta_i = J^-1(theta_i) (Tr^T dw_i - omega) (J the left
+    Jacobian of SO(3)), so dd = B dq = [e1 dl + l0 e1 x dtheta_1, dtheta_2 - dtheta_1]. Then f = B^T m,
+    m = K d, and k = B^T K B + d(B^T m)/dq at fixed m, every term a product of 3 x 12 variation matrices.
+    Equal to jax.grad of `strain_energy` and jax.jacfwd of those forces to round-off (tests/test_beam.py).
+    """
+    dtype = jnp.result_type(x1, R1, K)
+    eye, zero = jnp.eye(3, dtype=dtype), jnp.zeros((3, 3), dtype)
+    T1, T2 = R1 @ T0[0], R2 @ T0[1]
+    t1, t2 = T1[:, 1], T2[:, 1]
+    dx = x2 - x1
+    l = jnp.linalg.norm(dx)
+    r1 = dx / l
+    q = 0.5 * (t1 + t2)
+    c = jnp.cross(r1, q)
+    r3 = c / jnp.linalg.norm(c)
+    r2 = jnp.cross(r3, r1)
+    Tr = jnp.stack([r1, r2, r3], axis=1)
+    th1, th2 = log_so3(Tr.T @ T1), log_so3(Tr.T @ T2)
+    e1 = jnp.array([1.0, 0.0, 0.0], dtype)
+    d = jnp.concatenate([(l - l0) * e1 + l0 * jnp.cross(e1, th1), th2 - th1])
+    Ks = 0.5 * (K + K.T)  # U = 1/2 d^T K d: its gradient sees the symmetric part
+    m = Ks @ d
 
-    zero = jnp.zeros(12)
-    return force_after(zero), jax.jacfwd(force_after)(zero)
+    # first variations, as (3, 12) or (12,) matrices acting on dq
+    X = jnp.concatenate([-eye, zero, eye, zero], axis=1)  # d(x2 - x1)
+    E1 = jnp.concatenate([zero, eye, zero, zero], axis=1)  # dtheta_1
+    E2 = jnp.concatenate([zero, zero, zero, eye], axis=1)  # dtheta_2
+    q1, q2 = q @ r1, q @ r2
+    eta = q1 / q2
+    n1, n2 = jnp.cross(t1, r3), jnp.cross(t2, r3)
+    dl = r1 @ X
+    om2, om3 = -(r3 @ X) / l, (r2 @ X) / l
+    om1 = eta * om2 + (n1 @ E1 + n2 @ E2) / (2.0 * q2)
+    Omega = jnp.stack([om1, om2, om3])  # local spin of the rigid frame
+    W = Tr @ Omega  # its spatial spin
+
+    def jinv(th):
+        k = skew(th)
+        cc, dcc = _jinv_coefficients(th @ th)
+        return eye - 0.5 * k + cc * (k @ k), cc, dcc
+
+    J1, c1, dc1 = jinv(th1)
+    J2, c2, dc2 = jinv(th2)
+    Th1 = J1 @ (Tr.T @ E1 - Omega)
+    Th2 = J2 @ (Tr.T @ E2 - Omega)
+    B = jnp.concatenate([_outer(e1, dl) + l0 * skew(e1) @ Th1, Th2 - Th1])
+
+    # forces: m . dd = m0 dl + a1 . dtheta_1 + a2 . dtheta_2 = m0 dl + b_i . (Tr^T dtheta_i - omega)
+    a1 = l0 * jnp.cross(m[:3], e1) - m[3:]
+    a2 = m[3:]
+    b1, b2 = J1.T @ a1, J2.T @ a2
+    s = b1 + b2
+    cs = s[0] / (2.0 * q2)
+    gb = ((s[0] * eta + s[1]) * r3 - s[2] * r2) / l
+    g = gb + m[0] * r1
+    Tb1, Tb2 = Tr @ b1, Tr @ b2
+    f = jnp.concatenate([-g, Tb1 - cs * n1, g, Tb2 - cs * n2])
+
+    # geometric part: variation of f at fixed m
+    def dJt_a(th, a, cc, dcc):  # d(J^-T(theta) a) / dtheta, J^-T a = a + theta x a / 2 + c theta x (theta x a)
+        ta = th @ a
+        txtxa = th * ta - a * (th @ th)
+        return -0.5 * skew(a) + cc * (ta * eye + _outer(th, a) - 2.0 * _outer(a, th)) + 2.0 * dcc * _outer(txtxa, th)
+
+    db1 = dJt_a(th1, a1, c1, dc1) @ Th1
+    db2 = dJt_a(th2, a2, c2, dc2) @ Th2
+    ds = db1 + db2
+    dr1, dr2, dr3 = -skew(r1) @ W, -skew(r2) @ W, -skew(r3) @ W
+    dq = -0.5 * (skew(t1) @ E1 + skew(t2) @ E2)
+    dq1, dq2 = r1 @ dq + q @ dr1, r2 @ dq + q @ dr2
+    deta = (dq1 - eta * dq2) / q2
+    dcs = (ds[0] - 2.0 * cs * dq2) / (2.0 * q2)
+    dg = (_outer(r3, ds[0] * eta + s[0] * deta + ds[1]) + (s[0] * eta + s[1]) * dr3 - _outer(r2, ds[2])
+          - s[2] * dr2 - _outer(gb, dl)) / l + m[0] * dr1
+    R3 = skew(r3)
+
+    def dfw(Tb, db, t, n, E):  # variation of Tr b - cs (t x r3)
+        return (-skew(Tb) @ W + Tr @ db - _outer(n, dcs) - cs * (R3 @ skew(t) @ E - skew(t) @ R3 @ W))
+
+    G = jnp.concatenate([-dg, dfw(Tb1, db1, t1, n1, E1), dg, dfw(Tb2, db2, t2, n2, E2)])
+    return f, B.T @ Ks @ B + G
