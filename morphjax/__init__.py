@@ -13,3 +13,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+from morphjax.api import actuation_energy, solve_case  # noqa: E402
+from morphjax.case import CaseError, load_case, to_toml  # noqa: E402
+from morphjax.sensitivity import case_function, jacobian_table, value_and_jacobian  # noqa: E402
+from morphjax.solver import ConvergenceError  # noqa: E402
+from morphjax.sweep import sharded, sweep  # noqa: E402
+
+__all__ = ["CaseError", "ConvergenceError", "actuation_energy", "case_function", "jacobian_table", "load_case",
+           "sharded", "solve_case", "sweep", "to_toml", "value_and_jacobian"]

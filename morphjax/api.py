@@ -25,48 +25,68 @@ def solver_options(case):
 
 def pitch(chord):
     """Nose-up pitch (rad) of a chord vector: atan2(-c_z, c_x) (DESIGN.md section 5)."""
-    return np.arctan2(-chord[..., 2], chord[..., 0])
+    return jnp.arctan2(-chord[..., 2], chord[..., 0])
 
 
 def flight_condition(case):
     """`aero.Flight` of a case: density and Mach from ISA when `altitude` is given (mach defaults to
-    speed / speed of sound there, else to 0); angles to radians. Refuses Mach >= 1, warns above 0.7."""
+    speed / speed of sound there, else to 0); angles to radians. Traceable (see `check_flight`)."""
     f = case.flight
     if f.altitude is not None:
         atm = isa(f.altitude)
-        density = float(atm.density)
-        mach = f.mach if f.mach is not None else f.speed / float(atm.speed_of_sound)
+        density, mach = atm.density, f.mach if f.mach is not None else f.speed / atm.speed_of_sound
     else:
-        density, mach = f.density, f.mach or 0.0
+        density, mach = f.density, f.mach if f.mach is not None else 0.0
+    return aero.Flight(jnp.radians(f.alpha), jnp.asarray(f.speed, dtype=float), jnp.asarray(density, dtype=float),
+                       jnp.asarray(mach, dtype=float), jnp.asarray(case.aero.viscous, dtype=float))
+
+
+def check_flight(flight):
+    """Host-side check of a case's `aero.Flight`: refuse Mach >= 1 (with altitude it is speed / ISA speed
+    of sound), warn above 0.7."""
+    mach = float(flight.mach)
     if mach >= 1.0:
         raise CaseError(f"flight: Mach {mach:.3f} (speed / ISA speed of sound) is not subsonic")
     if mach > aero.weissinger.MACH_WARN:
         warnings.warn(f"flight.mach = {mach:.3f} > {aero.weissinger.MACH_WARN}: Prandtl-Glauert loses "
                       "accuracy (no transonic effects)", stacklevel=3)
-    return aero.Flight(jnp.radians(f.alpha), jnp.asarray(float(f.speed)), jnp.asarray(float(density)),
-                       jnp.asarray(float(mach)), jnp.asarray(case.aero.viscous, dtype=float))
 
 
 def aero_surface(case, model):
     """`aero.Surface` of a case; reference area from [aero] or the developed area of the unloaded panels."""
     elements = jnp.asarray(model.topology.element_nodes)
-    area = case.aero.reference_area or aero.developed_area(
-        model.beam.x0, elements, model.sections.chord0, model.sections.axis, symmetric=case.aero.symmetric)
-    return aero.Surface(elements, model.sections.chord0, model.sections.axis, jnp.asarray(float(area)))
+    area = case.aero.reference_area
+    if area is None:
+        area = aero.developed_area(model.beam.x0, elements, model.sections.chord0, model.sections.axis,
+                                   symmetric=case.aero.symmetric)
+    return aero.Surface(elements, model.sections.chord0, model.sections.axis, jnp.asarray(area, dtype=float))
+
+
+def aero_config(case):
+    """The static `AeroConfig` of a case with [flight] (trimmed when it has a weight)."""
+    return AeroConfig(case.aero.symmetric, case.aero.wake_length, case.flight.weight > 0.0, staged=staged(case))
+
+
+def problem_topology(case, model):
+    """The mesh topology to solve: a rigid case clamps every node, so that only alpha (when trimmed) is
+    solved for."""
+    if case.rigid:
+        return replace(model.topology, clamped=tuple(range(model.topology.n_nodes)))
+    return model.topology
+
+
+def aeroelastic_params(case, model):
+    """`AeroelasticParams` of a case with [flight] (traceable: the case's numbers may be tracers)."""
+    return AeroelasticParams(model.beam, element_stiffness(model.beam), model.loads, aero_surface(case, model),
+                             flight_condition(case), jnp.asarray(case.flight.load_factor * case.flight.weight),
+                             jnp.radians(case.solver.max_alpha))
 
 
 def aeroelastic_problem(case, model):
-    """(topology, AeroConfig, AeroelasticParams) of a case with [flight]. A rigid case clamps every node,
-    so that only alpha (when trimmed) is solved for."""
-    trim = case.flight.weight > 0.0
-    config = AeroConfig(case.aero.symmetric, case.aero.wake_length, trim, staged=staged(case))
-    topology = model.topology
-    if case.rigid:
-        topology = replace(topology, clamped=tuple(range(topology.n_nodes)))
-    params = AeroelasticParams(model.beam, element_stiffness(model.beam), model.loads, aero_surface(case, model),
-                               flight_condition(case), jnp.asarray(case.flight.load_factor * case.flight.weight),
-                               jnp.radians(case.solver.max_alpha))
-    return topology, config, params
+    """(topology, AeroConfig, AeroelasticParams) of a case with [flight], its flight condition checked."""
+    params = aeroelastic_params(case, model)
+    check_flight(params.flight)
+    return problem_topology(case, model), aero_config(case), params
 
 
 def morphing(case):
@@ -79,69 +99,74 @@ def staged(case):
     return morphing(case) and case.solver.morphing == "first"
 
 
-def _vector(v):
-    return np.asarray(v, dtype=float).tolist()
+def python(tree):
+    """Arrays of a (nested) result dictionary as Python floats and lists, for JSON."""
+    return jax.tree_util.tree_map(lambda a: np.asarray(a).tolist(), tree)
 
 
-def base_result(model, state, status, reaction):
-    """The structural part of the result dictionary (DESIGN.md section 5)."""
+def status_result(status):
+    """The solver-status part of the result dictionary."""
+    rn = float(status.residual_norm)
+    return {"converged": bool(status.converged), "load_level": float(status.load_level),
+            "iterations": int(status.iterations), "steps": int(status.steps),
+            "residual_norm": rn if np.isfinite(rn) else None, "singular": bool(status.singular)}
+
+
+def structure_result(model, state, reaction):
+    """The structural part of the result dictionary (DESIGN.md section 5), as arrays (traceable)."""
     n = model.topology.n_chain  # the chain's nodes, root to tip (fold slaves left out)
-    x, R = np.asarray(state.x)[:n], np.asarray(state.R)[:n]
-    x0 = np.asarray(model.beam.x0)[:n]
-    reaction = np.asarray(reaction)
-    tip_chord0 = np.asarray(model.sections.chord0[-1, 1])
+    x, R, x0 = state.x[:n], state.R[:n], model.beam.x0[:n]
+    tip_chord0 = model.sections.chord0[-1, 1]
     twist = pitch(R[-1] @ tip_chord0) - pitch(tip_chord0)
     return {
-        "converged": bool(status.converged),
-        "load_level": float(status.load_level),
-        "iterations": int(status.iterations),
-        "steps": int(status.steps),
-        "residual_norm": float(status.residual_norm) if np.isfinite(status.residual_norm) else None,
-        "singular": bool(status.singular),
-        "nodes": {"position": x.tolist(), "displacement": (x - x0).tolist(),
-                  "rotation": np.asarray(log_so3(jnp.asarray(R))).tolist()},
-        "tip": {"position": x[-1].tolist(), "displacement": (x[-1] - x0[-1]).tolist(),
-                "twist": float(np.degrees((twist + np.pi) % (2 * np.pi) - np.pi))},
-        "root": {"force": reaction[:3].tolist(), "moment": reaction[3:].tolist(),
-                 "bending_moment": float(-reaction[3])},
+        "nodes": {"position": x, "displacement": x - x0, "rotation": log_so3(R)},
+        "tip": {"position": x[-1], "displacement": x[-1] - x0[-1],
+                "twist": jnp.degrees((twist + jnp.pi) % (2 * jnp.pi) - jnp.pi)},
+        "root": {"force": reaction[:3], "moment": reaction[3:], "bending_moment": -reaction[3]},
     }
 
 
 def aero_result(result):
-    """The `aero` part of the result dictionary."""
+    """The `aero` part of the result dictionary, as arrays (traceable)."""
     scalars = ("CL", "CDi", "CDv", "CD", "lift", "drag", "induced_drag", "viscous_drag", "side_force", "area",
                "dynamic_pressure")
-    out = {k: float(getattr(result, k)) for k in scalars}
-    out["panels"] = {"gamma": _vector(result.gamma), "cl": _vector(result.panel_cl),
-                     "lift": _vector(result.panel_lift), "center": _vector(result.panel_center),
-                     "induced_drag": _vector(result.panel_induced_drag),
-                     "viscous_drag": _vector(result.panel_viscous_drag)}
+    out = {k: getattr(result, k) for k in scalars}
+    out["panels"] = {"gamma": result.gamma, "cl": result.panel_cl, "lift": result.panel_lift,
+                     "center": result.panel_center, "induced_drag": result.panel_induced_drag,
+                     "viscous_drag": result.panel_viscous_drag}
     return out
 
 
 def mechanism_moments(model, beam, state, angles):
-    """(fold, shear, twist) actuation moments (N m) and the fold hinge reactions at a state."""
+    """(fold, shear, twist) actuation moments (N m) and the fold hinge reactions at a state (traceable)."""
     shear, twist = actuation_moments(model.topology, beam, state, model.mechanisms, angles)
-    fold, reaction = (np.asarray(v) for v in fold_moments(model.topology, beam, state))
+    fold, reaction = fold_moments(model.topology, beam, state)
     return (fold, shear, twist), reaction
 
 
 def case_angles(case):
     """`MechanismAngles` (rad) of a case."""
-    return MechanismAngles(*(np.radians([m.angle for m in ms]) for ms in (case.fold, case.shear, case.twist)))
+    return MechanismAngles(*(jnp.radians(jnp.asarray([m.angle for m in ms], dtype=float))
+                             for ms in (case.fold, case.shear, case.twist)))
 
 
-def morphing_path(model, solve_at, start, end, points):
+def morphing_path(model, solve_at, start, end, points, vectorize=False):
     """Work and actuator energy (J) of every mechanism from the angles `start` to `end`, all changing
     linearly and together (paper eqs. 22, 28, 32); `solve_at(beam, l) -> state` gives the equilibrium at
-    path parameter l (the flight condition may change along the path). {kind: (work, energy)}."""
+    path parameter l (the flight condition may change along the path). {kind: (work, energy)}.
+    vectorize: solve the Gauss points at once with `jax.vmap` (traceable) instead of one after another."""
     levels = gauss_levels(points)
-    samples = []
-    for l in levels[0]:
+
+    def moments_at(l):
         angles = MechanismAngles(*(a + l * (b - a) for a, b in zip(start, end)))
         beam = beam_with(model.beam, model.mechanisms, angles)
-        samples.append(mechanism_moments(model, beam, solve_at(beam, l), angles)[0])
-    return {kind: path_integrals(levels, [s[i] for s in samples], np.subtract(end[i], start[i]))
+        return mechanism_moments(model, beam, solve_at(beam, l), angles)[0]
+
+    if vectorize:
+        samples = jax.vmap(moments_at)(jnp.asarray(levels[0]))
+    else:
+        samples = [jnp.stack(kind) for kind in zip(*map(moments_at, levels[0]))]
+    return {kind: path_integrals(levels, samples[i], jnp.subtract(end[i], start[i]))
             for i, kind in enumerate(("fold", "shear", "twist"))}
 
 
@@ -192,14 +217,13 @@ def morphing_result(case, model, state):
     """The `morphing` part of the result: moment of every mechanism at the prescribed angle (N m), its work
     and actuator energy from the unmorphed state at the case's flight condition (J); for folds also the
     hinge reaction on the outboard part (force N, moment N m)."""
-    moments, reaction = mechanism_moments(model, model.beam, state, case_angles(case))
+    moments, reaction = python(mechanism_moments(model, model.beam, state, case_angles(case)))
     path = actuation_energy(case)
     out = {}
     for i, (kind, entries) in enumerate((("fold", case.fold), ("shear", case.shear), ("twist", case.twist))):
-        out[kind] = [{"angle": m.angle, "moment": float(moments[i][k]), **path[kind][k]}
-                     for k, m in enumerate(entries)]
+        out[kind] = [{"angle": m.angle, "moment": moments[i][k], **path[kind][k]} for k, m in enumerate(entries)]
     for entry, r in zip(out["fold"], reaction):
-        entry["reaction"] = _vector(r)
+        entry["reaction"] = r
     return out
 
 
@@ -236,10 +260,11 @@ def solve_case(source, raise_on_failure=True):
     model = build_model(case)
     solve, problem = _solver_of(case, model)
     sol = solve(model.beam)
-    result = {"title": case.title, **base_result(model, sol.state, sol.status, sol.reaction)}
+    result = {"title": case.title, **status_result(sol.status),
+              **python(structure_result(model, sol.state, sol.reaction))}
     if problem is not None:
         result |= {"alpha": float(np.degrees(sol.state.alpha)), "trimmed": problem[1].trim,
-                   "max_alpha": case.solver.max_alpha, "aero": aero_result(sol.aero)}
+                   "max_alpha": case.solver.max_alpha, "aero": python(aero_result(sol.aero))}
     if morphing(case) and result["converged"]:
         result["morphing"] = morphing_result(case, model, sol.state)
     if raise_on_failure and not result["converged"]:

@@ -1,9 +1,11 @@
 """The case file (TOML) schema, DESIGN.md section 4: typed, validated once, errors name the key path."""
 
+import json
 import tomllib
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
+import jax.numpy as jnp
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -233,10 +235,16 @@ def _check_geometry(case):
     """Checks that need the whole chain: continuity, zero-length pieces, element counts."""
     previous_end = None
     for i, seg in enumerate(case.segment):
-        pts = segment_points(seg, previous_end)
-        lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        pts = np.asarray(segment_points(seg, previous_end))
+        pieces = np.diff(pts, axis=0)
+        lengths = np.linalg.norm(pieces, axis=1)
         if np.any(lengths <= 1e-12 * max(1.0, np.abs(pts).max())):
             raise CaseError(f"segment.{i}: zero-length segment (or polyline piece)")
+        if not np.linalg.norm(seg.up) > 0.0:
+            raise CaseError(f"segment.{i}.up: the zero vector gives no section normal")
+        up = np.asarray(seg.up) / np.linalg.norm(seg.up)
+        if np.any(np.linalg.norm(np.cross(pieces / lengths[:, None], up), axis=1) < 1e-8):
+            raise CaseError(f"segment.{i}.up: parallel to the beam axis (it must give the section normal)")
         if previous_end is not None and not np.allclose(pts[0], previous_end, rtol=0, atol=1e-9 * (1 + lengths.sum())):
             raise CaseError(f"segment.{i}.start: does not meet the end of segment {i - 1} at {list(previous_end)}")
         if seg.elements is not None and seg.elements % (len(pts) - 1):
@@ -247,9 +255,25 @@ def _check_geometry(case):
 def segment_points(seg, previous_end):
     """(k, 3) polyline of a segment; start defaults to the end of the previous segment."""
     if seg.points is not None:
-        return np.array(seg.points, dtype=float)
+        return jnp.asarray(seg.points, dtype=float)
     start = seg.start if seg.start is not None else previous_end
-    return np.array([start, seg.end], dtype=float)
+    return jnp.stack([jnp.asarray(start, dtype=float), jnp.asarray(seg.end, dtype=float)])
+
+
+def to_toml(data) -> str:
+    """The case-file text (TOML) of a case dictionary (tables of numbers, strings, booleans and arrays)."""
+    def value(v):
+        return str(v).lower() if isinstance(v, bool) else json.dumps(v)
+
+    def tables(v):
+        return [v] if isinstance(v, dict) else v if isinstance(v, list) and v and isinstance(v[0], dict) else None
+
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if tables(v) is None and v is not None]
+    for key, v in data.items():
+        for table in tables(v) or []:
+            lines.append(f"[[{key}]]" if isinstance(v, list) else f"[{key}]")
+            lines += [f"{k} = {value(x)}" for k, x in table.items() if x is not None]
+    return "\n".join(lines) + "\n"
 
 
 def dump_schema() -> dict:

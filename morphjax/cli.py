@@ -34,17 +34,40 @@ def solve_command(args):
     from morphjax.api import failure_message, solve_case
     from morphjax.case import CaseError
 
+    if args.sensitivities and not args.outputs:
+        print("morphjax: --sensitivities IN... needs the outputs after --, e.g. "
+              "--sensitivities flight.speed -- aero.CD root.bending_moment", file=sys.stderr)
+        return 2
     try:
+        if args.sensitivities:  # refuse unknown inputs before solving
+            from morphjax.case import load_case
+            from morphjax.sensitivity import case_value
+
+            case = load_case(args.case)
+            for path in args.sensitivities:
+                case_value(case, path)
         result = solve_case(args.case, raise_on_failure=False)
     except CaseError as exc:
         print(f"morphjax: {exc}", file=sys.stderr)
         return 2
-    if args.output:
-        Path(args.output).write_text(json.dumps(result, indent=1))
     print(_summary(result))
     if not result["converged"]:
+        if args.output:
+            Path(args.output).write_text(json.dumps(result, indent=1))
         print(f"morphjax: {failure_message(result)}", file=sys.stderr)
         return 1
+    if args.sensitivities:
+        from morphjax.sensitivity import jacobian_table
+
+        try:
+            _, J, table = jacobian_table(args.case, args.sensitivities, args.outputs)
+        except CaseError as exc:
+            print(f"morphjax: {exc}", file=sys.stderr)
+            return 2
+        print("\nSensitivities (implicit differentiation; inputs in case-file units, degrees for angles):\n" + table)
+        result["sensitivities"] = {"inputs": args.sensitivities, "outputs": args.outputs, "jacobian": J.tolist()}
+    if args.output:
+        Path(args.output).write_text(json.dumps(result, indent=1))
     return 0
 
 
@@ -65,11 +88,19 @@ def main(argv=None):
     p = sub.add_parser("solve", help="solve a TOML case file")
     p.add_argument("case", help="case file (TOML)")
     p.add_argument("-o", "--output", help="write the result JSON here")
-    p.set_defaults(func=solve_command)
+    p.add_argument("--sensitivities", nargs="+", metavar="INPUT", default=[],
+                   help="case inputs (dotted paths such as flight.speed twist.0.angle segment.0.GJ); after a "
+                        "lone --, the outputs (aero.CD root.bending_moment tip.displacement.2 ...): prints the "
+                        "Jacobian table and adds it to the JSON")
+    p.set_defaults(func=solve_command, outputs=[])
     p = sub.add_parser("validate", help="run the reference cases, print the comparison, write plots")
     p.add_argument("-o", "--output", default="validation", help="output folder (default: validation)")
     p.set_defaults(func=validate_command)
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    outputs = argv[argv.index("--") + 1:] if "--" in argv else []
+    args = parser.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
+    if outputs:
+        args.outputs = outputs
     return args.func(args)
 
 

@@ -6,16 +6,17 @@ optionally with the trim equation (eqs. 16-18). One residual serves Newton, the 
 the stability checks.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
 
-from morphjax import aero, solver
+from morphjax import aero, implicit, solver
 from morphjax.model import Beam, Loads, State, undeformed_state
 from morphjax.morphing import hinge_system
+from morphjax.rotations import skew
 from morphjax.structure.assembly import element_stiffness, external_forces, internal_forces, update_state
 
 
@@ -65,7 +66,19 @@ def structural_residual(topology, staged, state, params, lam):
 
 def expand(topology, dz):
     """Free-dof increment (n_free,) -> nodal increments (n_nodes, 6), zero on clamped nodes."""
-    return jnp.zeros(6 * topology.n_nodes, dz.dtype).at[topology.free_dofs].set(dz).reshape(-1, 6)
+    return jnp.zeros(6 * topology.n_nodes, dz.dtype).at[topology.free_dofs].set(dz, unique_indices=True).reshape(-1, 6)
+
+
+def state_tangent(topology, state, dz):
+    """The tangent of a state (x, R, mu[, alpha]) along an increment dz = [free dofs, fold multipliers
+    (, alpha)]: dx = du, dR = [dtheta]x R, dmu, dalpha (the linearised `limited_update`)."""
+    n_free = topology.free_dofs.size
+    dq = expand(topology, dz[:n_free])
+    tangent = state._replace(x=dq[:, :3], R=skew(dq[:, 3:]) @ state.R,
+                             mu=dz[n_free:n_free + state.mu.size].reshape(state.mu.shape))
+    if isinstance(state, AeroelasticState):
+        tangent = tangent._replace(alpha=dz[-1] if dz.size > n_free + state.mu.size else 0.0 * state.alpha)
+    return tangent
 
 
 MAX_ROTATION_INCREMENT = 2.0  # rad per Newton iteration
@@ -108,16 +121,20 @@ class Solution(NamedTuple):
 
 @partial(jax.jit, static_argnames=("topology", "options", "staged"))
 def solve_structure(topology, beam, loads, options=solver.Options(), staged=False):
-    """Static equilibrium of the loaded beam (no aerodynamics): a `Solution`. staged: see `levels`."""
+    """Static equilibrium of the loaded beam (no aerodynamics): a `Solution`. staged: see `levels`.
+    The state is differentiable in beam and loads by implicit differentiation (`implicit.root`)."""
     params = StructureParams(beam, element_stiffness(beam), loads)
+    residual = partial(structural_residual, topology, staged)
     state, status = solver.solve(
-        partial(structural_residual, topology, staged),
+        residual,
         lambda s, dz, p: limited_update(topology, s, dz),
         undeformed_state(beam),
-        params,
+        jax.lax.stop_gradient(params),
         characteristic_length(beam),
         options,
     )
+    state = implicit.root(lambda s, p: residual(s, p, 1.0)[0], lambda s, p: residual(s, p, 1.0)[1],
+                          partial(state_tangent, topology), state, params)
     f_ext, _ = external_forces(loads, state)
     load = levels(status.load_level, staged)[1]
     return Solution(state, status, root_reaction(state.x, load * f_ext.reshape(-1, 6)))
@@ -167,9 +184,11 @@ class AeroelasticState(NamedTuple):
     alpha: jnp.ndarray
 
 
-def flight_at(params, state, lam):
-    """The flight condition at load level lam: dynamic pressure lam * q (density scaled), alpha of the state."""
-    return params.flight._replace(alpha=state.alpha, density=lam * params.flight.density)
+def flight_at(config, params, state, lam):
+    """The flight condition at load level lam: dynamic pressure lam * q (density scaled), alpha of the state
+    when trimmed (else the prescribed one)."""
+    alpha = state.alpha if config.trim else params.flight.alpha
+    return params.flight._replace(alpha=alpha, density=lam * params.flight.density)
 
 
 def lift_direction(alpha):
@@ -178,12 +197,13 @@ def lift_direction(alpha):
     return jnp.stack([-s, 0.0 * s, c]), jnp.stack([-c, 0.0 * s, -s])
 
 
-def aeroelastic_residual(topology, config, state, params, lam):
+def aeroelastic_residual(topology, config, state, params, lam, tangent=True):
     """(r, J, scale) of f_int(p) - f_a(p, lam q, alpha) - lam f_ext = 0 (paper eq. 15), and when trimmed
     the lift equation lift(p, alpha) - lam * target_lift = 0 with alpha an unknown (eqs. 16-18).
 
     J is exact: the structural tangent (jacfwd per element), minus the aerodynamic stiffness (assembled
     from local derivatives, `aero.solve_aero_with_stiffness`), minus the follower-load stiffness.
+    tangent=False: r only (J is None), without the aerodynamic stiffness (the implicit gradient's dr/dp).
     """
     n = 6 * topology.n_nodes
     free = topology.free_dofs
@@ -191,32 +211,38 @@ def aeroelastic_residual(topology, config, state, params, lam):
     beam = morphed(params.beam, morph)
     f_int, k_int = internal_forces(topology, beam, params.stiffness, state)
     f_ext, k_ext = external_forces(params.loads, state)
-    res, stiff = aero.solve_aero_with_stiffness(
-        state.x, state.R, params.surface, flight_at(params, state, lam),
-        symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip)
+    settings = dict(symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip)
+    flight = flight_at(config, params, state, lam)
+    if tangent:
+        res, stiff = aero.solve_aero_with_stiffness(state.x, state.R, params.surface, flight, **settings)
+        k_a = stiff.dq.reshape(n, n)
+    else:
+        res, k_a = aero.solve_aero(state.x, state.R, params.surface, flight, **settings), jnp.zeros((n, n))
     f_a = jnp.concatenate([res.force, res.moment], -1).reshape(-1)
-    k_a = stiff.dq.reshape(n, n)
     r, J = constrained_system(topology, beam, state, f_int - f_a - lam * f_ext, k_int - k_a - lam * k_ext)
     scale = jnp.linalg.norm(f_int[free]) + jnp.linalg.norm(f_a[free]) + jnp.linalg.norm(lam * f_ext[free])
     if not config.trim:
-        return r, J, scale + 1e-300
+        return r, J if tangent else None, scale + 1e-300
     # trim: whole-aircraft lift from the nodal forces, e_l . sum F (x2 for the mirror wing)
     k = 2.0 if config.symmetric else 1.0
     e_l, de_l = lift_direction(state.alpha)
     force_sum = jnp.sum(res.force, axis=0)
     lift = k * e_l @ force_sum
-    multipliers = jnp.zeros(state.mu.size)
-    dlift_dq = jnp.concatenate([k * jnp.einsum("x,ixkb->kb", e_l, stiff.dq[:, :3]).reshape(-1)[free], multipliers])
-    dlift_da = k * (de_l @ force_sum + e_l @ jnp.sum(stiff.dalpha[:, :3], axis=0))
-    dr_da = jnp.concatenate([-stiff.dalpha.reshape(-1)[free], multipliers])
     target = lam * params.target_lift
     # without dynamic pressure (the morphing stage) the lift says nothing about alpha: hold it instead
     loaded = lam > 0.0
     trim = jnp.where(loaded, lift - target, state.alpha - params.flight.alpha)
     r = jnp.where(jnp.abs(state.alpha) <= params.max_alpha, jnp.concatenate([r, trim[None]]), jnp.nan)
+    scale = scale + jnp.abs(target) + 1e-300
+    if not tangent:
+        return r, None, scale
+    multipliers = jnp.zeros(state.mu.size)
+    dlift_dq = jnp.concatenate([k * jnp.einsum("x,ixkb->kb", e_l, stiff.dq[:, :3]).reshape(-1)[free], multipliers])
+    dlift_da = k * (de_l @ force_sum + e_l @ jnp.sum(stiff.dalpha[:, :3], axis=0))
+    dr_da = jnp.concatenate([-stiff.dalpha.reshape(-1)[free], multipliers])
     trim_row = jnp.where(loaded, jnp.append(dlift_dq, dlift_da), jnp.zeros(dlift_dq.size + 1).at[-1].set(1.0))
     J = jnp.block([[J, dr_da[:, None]], [trim_row[None]]])
-    return r, J, scale + jnp.abs(target) + 1e-300
+    return r, J, scale
 
 
 def aeroelastic_update(topology, config, state, dz):
@@ -237,15 +263,23 @@ class AeroelasticSolution(NamedTuple):
 
 @partial(jax.jit, static_argnames=("topology", "config", "options"))
 def solve_aeroelastic(topology, config, params, options=solver.Options()):
-    """Static aeroelastic equilibrium, continuation in dynamic pressure (and applied loads) from 0 to 1."""
+    """Static aeroelastic equilibrium, continuation in dynamic pressure (and applied loads) from 0 to 1.
+    The state (and all that follows from it) is differentiable in every number of `params` by implicit
+    differentiation (`implicit.root`), in forward and reverse mode and under `jax.vmap`."""
     x0 = undeformed_state(params.beam)
     state0 = AeroelasticState(x0.x, x0.R, x0.mu, jnp.asarray(params.flight.alpha, dtype=float))
+    residual = partial(aeroelastic_residual, topology, config)
+    options = replace(options, linear_solver="lu")  # the lattice couples every node: never a chain Jacobian
     state, status = solver.solve(
-        partial(aeroelastic_residual, topology, config),
+        residual,
         lambda s, dz, p: aeroelastic_update(topology, config, s, dz),
-        state0, params, characteristic_length(params.beam), options)
+        jax.lax.stop_gradient(state0), jax.lax.stop_gradient(params), characteristic_length(params.beam), options)
+    state = implicit.root(lambda s, p: residual(s, p, 1.0, tangent=False)[0], lambda s, p: residual(s, p, 1.0)[1],
+                          partial(state_tangent, topology), state, params)
+    if not config.trim:
+        state = state._replace(alpha=jnp.asarray(params.flight.alpha, dtype=float))
     lam = levels(status.load_level, config.staged)[1]
-    result = aero.solve_aero(state.x, state.R, params.surface, flight_at(params, state, lam),
+    result = aero.solve_aero(state.x, state.R, params.surface, flight_at(config, params, state, lam),
                              symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip)
     f_ext, _ = external_forces(params.loads, state)
     loads = jnp.concatenate([result.force, result.moment], -1) + lam * f_ext.reshape(-1, 6)

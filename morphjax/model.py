@@ -11,6 +11,7 @@ from typing import NamedTuple
 import numpy as np
 import jax.numpy as jnp
 
+from morphjax.rotations import exp_so3
 
 
 @dataclass(frozen=True)
@@ -111,30 +112,20 @@ def undeformed_state(beam):
 
 def section_frame(tangent, up, twist=0.0):
     """Element frame (columns e1, e2, e3): e1 = tangent, e3 = up made orthogonal to e1, e2 = e3 x e1, then
-    turned by the geometric `twist` (rad, nose up) about e1."""
-    e1 = np.asarray(tangent, float) / np.linalg.norm(tangent)
-    up = np.asarray(up, float)
-    e3 = up - np.dot(up, e1) * e1
-    n3 = np.linalg.norm(e3)
-    if n3 < 1e-8:
-        raise ValueError("segment: the 'up' direction is parallel to the beam axis")
-    e3 = e3 / n3
-    e2 = np.cross(e3, e1)
-    frame = np.stack([e1, e2, e3], axis=1)
-    return rotation_matrix(e1, twist) @ frame
-
-
-def rotation_matrix(axis, angle):
-    """Host-side (numpy) rotation of `angle` rad about the unit vector `axis` (Rodrigues)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * k @ k
+    turned by the geometric `twist` (rad, nose up) about e1. (`up` parallel to the tangent is refused by
+    `case.load_case`.)"""
+    e1 = tangent / jnp.linalg.norm(tangent)
+    e3 = up - jnp.dot(up, e1) * e1
+    e3 = e3 / jnp.linalg.norm(e3)
+    frame = jnp.stack([e1, jnp.cross(e3, e1), e3], axis=1)
+    return exp_so3(twist * e1) @ frame
 
 
 class Mesh(NamedTuple):
-    """A chain of segments meshed into elements (host-side numpy).
+    """A chain of segments meshed into elements: static connectivity (numpy) and traced geometry.
 
-    nodes: (n_nodes, 3); elements: (n_el, 2); segment: (n_el,) segment index of each element; fraction:
-    (n_el, 2) arc-length fraction of each element end along its segment (for [root, tip] interpolation).
+    nodes: (n_nodes, 3); elements: (n_el, 2) int; segment: (n_el,) int segment index of each element;
+    fraction: (n_el, 2) arc-length fraction of each element end along its segment ([root, tip] interpolation).
     """
 
     nodes: np.ndarray
@@ -148,20 +139,18 @@ def mesh_chain(polylines, elements_per_piece):
 
     elements_per_piece[s]: elements in each straight piece of polyline s.
     """
-    nodes = [np.asarray(polylines[0][0], float)]
-    elements, segment, fraction = [], [], []
+    nodes, elements, segment, fraction = [polylines[0][0]], [], [], []
     for s, (pts, n_per) in enumerate(zip(polylines, elements_per_piece)):
-        pts = np.asarray(pts, float)
-        piece = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        arc = np.concatenate([[0.0], np.cumsum(piece)])
+        piece = jnp.linalg.norm(jnp.diff(pts, axis=0), axis=1)
+        arc = jnp.concatenate([jnp.zeros(1), jnp.cumsum(piece)])
         for p in range(len(piece)):
             for k in range(n_per):
                 t0, t1 = k / n_per, (k + 1) / n_per
                 nodes.append(pts[p] + t1 * (pts[p + 1] - pts[p]))
                 elements.append((len(nodes) - 2, len(nodes) - 1))
                 segment.append(s)
-                fraction.append(((arc[p] + t0 * piece[p]) / arc[-1], (arc[p] + t1 * piece[p]) / arc[-1]))
-    return Mesh(np.array(nodes), np.array(elements), np.array(segment), np.array(fraction))
+                fraction.append(jnp.stack([arc[p] + t0 * piece[p], arc[p] + t1 * piece[p]]) / arc[-1])
+    return Mesh(jnp.stack(nodes), np.array(elements), np.array(segment), jnp.stack(fraction))
 
 
 class Sections(NamedTuple):
@@ -174,7 +163,7 @@ class Sections(NamedTuple):
 
 
 class Mechanisms(NamedTuple):
-    """Shear and twist mechanisms of a case (host side). shear_map (n_shear, n_el): element angle =
+    """Shear and twist mechanisms of a case. shear_map (n_shear, n_el): element angle =
     map.T @ mechanism angles (entries +-1: every element of a sheared segment sweeps by the angle, the sign
     making positive move the outboard end downstream); twist_map (n_twist, n_el): entries 1/n over the n
     elements that share a segment's twist. angles in rad; skin/warping stiffness in N m / rad."""
@@ -201,18 +190,18 @@ class Model:
 
 def _along(value, t):
     """Linear [root, tip] distribution (or a constant) at arc-length fractions t."""
-    v = np.asarray(value, dtype=float)
+    v = jnp.asarray(value, dtype=float)
     return v + 0.0 * t if v.ndim == 0 else v[0] + (v[1] - v[0]) * t
 
 
 def _section_stiffness(seg, t):
     """(len(t), 6, 6) section stiffness of a segment at arc-length fractions t."""
     if seg.C is not None:
-        return np.broadcast_to(np.asarray(seg.C, float), (len(t), 6, 6))
+        return jnp.broadcast_to(jnp.asarray(seg.C, dtype=float), (len(t), 6, 6))
     if seg.missing_stiffness():  # a rigid case: the structure is never solved, any SPD matrix will do
-        return np.broadcast_to(np.eye(6), (len(t), 6, 6))
-    values = np.stack([_along(getattr(seg, n), t) for n in ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")], -1)
-    return np.einsum("ti,ij->tij", values, np.eye(6))
+        return jnp.broadcast_to(jnp.eye(6), (len(t), 6, 6))
+    values = jnp.stack([_along(getattr(seg, n), t) for n in ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")], -1)
+    return jnp.einsum("ti,ij->tij", values, jnp.eye(6))
 
 
 def node_index(index, n_nodes, key):
@@ -225,7 +214,10 @@ def node_index(index, n_nodes, key):
 
 
 def build_model(case):
-    """Mesh the segment chain of a validated `Case` and gather its arrays into a `Model`."""
+    """Mesh the segment chain of a validated `Case` and gather its arrays into a `Model`.
+
+    Traceable: the case's numbers may be JAX tracers (`morphjax.inputs.with_values`); what they are is never
+    branched on, so the topology depends only on element counts, node indices and mechanism targets."""
     from morphjax.case import CaseError, segment_points
 
     polylines, per_piece, prev = [], [], None
@@ -244,36 +236,35 @@ def build_model(case):
     for e, (a, b) in enumerate(mesh.elements):
         seg = case.segment[mesh.segment[e]]
         t = mesh.fraction[e]
-        twist = np.radians(_along(seg.twist, t))
+        twist = jnp.radians(_along(seg.twist, t))
         tangent = mesh.nodes[b] - mesh.nodes[a]
-        T0.append(section_frame(tangent, seg.up, np.mean(twist)))
+        T0.append(section_frame(tangent, jnp.asarray(seg.up, dtype=float), jnp.mean(twist)))
         C.append(_section_stiffness(seg, t))
-        chords = _along(seg.chord, t)
-        e1 = tangent / np.linalg.norm(tangent)
-        chord0.append([c * rotation_matrix(e1, tw)[:, 0] for tw, c in zip(twist, chords)])
+        e1 = tangent / jnp.linalg.norm(tangent)
+        chord0.append(_along(seg.chord, t)[:, None] * jnp.stack([exp_so3(tw * e1)[:, 0] for tw in twist]))
         axis.append(_along(seg.axis, t))
-    l0 = np.linalg.norm(mesh.nodes[mesh.elements[:, 1]] - mesh.nodes[mesh.elements[:, 0]], axis=1)
+    T0, chord0 = jnp.stack(T0), jnp.stack(chord0)
+    l0 = jnp.linalg.norm(mesh.nodes[mesh.elements[:, 1]] - mesh.nodes[mesh.elements[:, 0]], axis=1)
 
-    loads = {k: np.zeros((n_nodes, 3)) for k in Loads._fields}
+    loads = Loads.zeros(n_nodes)
     for i, load in enumerate(case.load):
         n = node_index(load.node, n_chain, f"load.{i}.node")
         if n == 0:
             raise CaseError(f"load.{i}.node: the root node 0 is clamped; a load there does nothing")
         prefix = "follower_" if load.follower else ""
-        loads[prefix + "force"][n] += load.force
-        loads[prefix + "moment"][n] += load.moment
+        loads = loads._replace(**{
+            prefix + "force": getattr(loads, prefix + "force").at[n].add(jnp.asarray(load.force, dtype=float)),
+            prefix + "moment": getattr(loads, prefix + "moment").at[n].add(jnp.asarray(load.moment, dtype=float))})
 
-    T0 = np.array(T0)
     mech = _mechanisms(case, mesh, T0)
     topology = Topology(n_nodes, tuple(map(tuple, mesh.elements.tolist())), hinges=hinges)
     # hinge axis: the undeformed chord direction of the element ending at the master node
     ending = {int(b): e for e, (a, b) in enumerate(mesh.elements)}
-    fold_axis = np.array([chord0[ending[m]][1] / np.linalg.norm(chord0[ending[m]][1]) for m, _ in hinges])
-    beam = Beam(jnp.asarray(mesh.nodes), jnp.asarray(T0), jnp.asarray(l0), jnp.asarray(np.array(C)),
-                jnp.asarray(mech.shear_map.T @ mech.shear), jnp.asarray(mech.twist_map.T @ mech.twist),
-                jnp.asarray(fold_axis.reshape(-1, 3)), jnp.asarray(np.radians([f.angle for f in case.fold])))
-    sections = Sections(jnp.asarray(np.array(chord0)), jnp.asarray(np.array(axis)))
-    return Model(topology, beam, sections, Loads(**{k: jnp.asarray(v) for k, v in loads.items()}), mesh, mech)
+    fold_axis = jnp.stack([chord0[ending[m], 1] / jnp.linalg.norm(chord0[ending[m], 1]) for m, _ in hinges]
+                          ) if hinges else jnp.zeros((0, 3))
+    beam = Beam(mesh.nodes, T0, l0, jnp.stack(C), mech.shear_map.T @ mech.shear, mech.twist_map.T @ mech.twist,
+                fold_axis, jnp.radians(jnp.asarray([f.angle for f in case.fold], dtype=float)))
+    return Model(topology, beam, Sections(chord0, jnp.stack(axis)), loads, mesh, mech)
 
 
 def _split_hinges(case, mesh):
@@ -281,18 +272,18 @@ def _split_hinges(case, mesh):
     from morphjax.case import CaseError
 
     n_chain = len(mesh.nodes)
-    nodes, elements, hinges = [*mesh.nodes], mesh.elements.copy(), []
+    masters, elements = [], mesh.elements.copy()
     for i, fold in enumerate(case.fold):
         m = node_index(fold.node, n_chain, f"fold.{i}.node")
         if m in (0, n_chain - 1):
             raise CaseError(f"fold.{i}.node: a fold needs an interior node, not the {'root' if m == 0 else 'tip'}")
-        if m in [h[0] for h in hinges]:
+        if m in masters:
             raise CaseError(f"fold.{i}.node: node {m} already has a fold")
-        slave = len(nodes)
-        nodes.append(mesh.nodes[m])
-        elements[elements[:, 0] == m, 0] = slave  # the element leaving the hinge outboard
-        hinges.append((m, slave))
-    return mesh._replace(nodes=np.array(nodes), elements=elements), tuple(hinges)
+        elements[elements[:, 0] == m, 0] = n_chain + len(masters)  # the element leaving the hinge outboard
+        masters.append(m)
+    nodes = jnp.concatenate([mesh.nodes, mesh.nodes[np.array(masters, dtype=int)]])
+    hinges = tuple((m, n_chain + k) for k, m in enumerate(masters))
+    return mesh._replace(nodes=nodes, elements=elements), hinges
 
 
 def _mechanism_elements(mech, key, mesh, n_segments):
@@ -315,18 +306,18 @@ def _mechanisms(case, mesh, T0):
 
     n_el, n_seg = len(mesh.elements), len(case.segment)
     # sweeping back = turning e1 away from e2 where e2 points upstream (-x), towards it where downstream
-    sweep_sign = np.where(T0[:, 0, 1] > 0.0, 1.0, -1.0)
-    shear_map = np.zeros((len(case.shear), n_el))
-    for i, m in enumerate(case.shear):
-        e = _mechanism_elements(m, f"shear.{i}", mesh, n_seg)
-        shear_map[i, e] = sweep_sign[e]
-    twist_map = np.zeros((len(case.twist), n_el))
-    for i, m in enumerate(case.twist):
-        e = _mechanism_elements(m, f"twist.{i}", mesh, n_seg)
-        twist_map[i, e] = 1.0 / len(e)
-    if np.any(np.abs(shear_map).sum(0) > 1) or np.any((twist_map > 0).sum(0) > 1):
+    sweep_sign = jnp.where(T0[:, 0, 1] > 0.0, 1.0, -1.0)
+    shear_on, twist_on = np.zeros((len(case.shear), n_el)), np.zeros((len(case.twist), n_el))
+    for on, mechanisms, kind in ((shear_on, case.shear, "shear"), (twist_on, case.twist, "twist")):
+        for i, m in enumerate(mechanisms):
+            on[i, _mechanism_elements(m, f"{kind}.{i}", mesh, n_seg)] = 1.0
+    if np.any(shear_on.sum(0) > 1) or np.any(twist_on.sum(0) > 1):
         raise CaseError("shear/twist: two mechanisms of the same kind act on one element")
-    return Mechanisms(shear_map, np.radians([m.angle for m in case.shear]),
-                      np.array([m.skin_stiffness for m in case.shear]), twist_map,
-                      np.radians([m.angle for m in case.twist]), np.array([m.warping_stiffness for m in case.twist]))
+    twist_map = twist_on / np.maximum(twist_on.sum(1, keepdims=True), 1.0)
 
+    def numbers(mechanisms, key):
+        return jnp.asarray([getattr(m, key) for m in mechanisms], dtype=float)
+
+    return Mechanisms(shear_on * sweep_sign, jnp.radians(numbers(case.shear, "angle")),
+                      numbers(case.shear, "skin_stiffness"), jnp.asarray(twist_map),
+                      jnp.radians(numbers(case.twist, "angle")), numbers(case.twist, "warping_stiffness"))

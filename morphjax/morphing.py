@@ -44,7 +44,7 @@ def beam_with(beam, mechanisms, angles):
 def actuation_moments(topology, beam, state, mechanisms, angles):
     """Shear and twist actuation moments (N m) of each mechanism at an equilibrium state of the beam with
     its mechanisms at `angles` (`MechanismAngles`; the restraints act on those angles)."""
-    g_shear, g_twist = (np.asarray(g) for g in energy_gradient(topology, beam, state))
+    g_shear, g_twist = energy_gradient(topology, beam, state)
     m = mechanisms
     shear = m.shear_map @ g_shear + m.skin_stiffness * angles.shear
     twist = m.twist_map @ g_twist + m.warping_stiffness * angles.twist
@@ -55,10 +55,10 @@ def path_integrals(levels_weights, moments, change):
     """Actuation work and energy along a path on which every angle changes linearly by `change` (n_mech,)
     rad (paper eqs. 22, 28, 32): work = int_0^1 M(l) change dl, energy = int_0^1 max(M(l) change, 0) dl (the
     actuator is not regenerative: it spends energy where it delivers work and recovers none where the loads
-    drive it). moments: (n_points, n_mech) at the quadrature levels."""
+    drive it). moments: (n_points, n_mech) at the quadrature levels. Traceable."""
     _, w = levels_weights
-    power = np.asarray(moments).reshape(len(w), -1) * np.asarray(change)[None]
-    return w @ power, w @ np.maximum(power, 0.0)
+    power = jnp.asarray(moments).reshape(len(w), -1) * jnp.asarray(change)[None]
+    return w @ power, w @ jnp.maximum(power, 0.0)
 
 
 def gauss_levels(points):

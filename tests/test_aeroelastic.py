@@ -12,7 +12,7 @@ import pytest
 
 from morphjax import solver
 from morphjax.api import aeroelastic_problem, solve_case
-from morphjax.case import load_case
+from morphjax.case import load_case, to_toml
 from morphjax.cli import main
 from morphjax.equilibrium import (aeroelastic_residual, divergence_speed, expand, solve_aeroelastic,
                                   undeformed_state, AeroelasticState)
@@ -158,7 +158,7 @@ def test_continuation_into_divergence_fails_clearly(untrimmed, tmp_path, capsys)
     assert float(sol.status.load_level) <= (v_d / 60.0) ** 2 <= float(sol.status.load_level) + 0.01
 
     case = tmp_path / "diverging.toml"
-    case.write_text(_toml(hale.case(alpha=0.0, speed=60.0, steps=10)))
+    case.write_text(to_toml(hale.case(alpha=0.0, speed=60.0, steps=10)))
     out = tmp_path / "result.json"
     assert main(["solve", str(case), "-o", str(out)]) == 1
     err = capsys.readouterr().err
@@ -190,18 +190,6 @@ def test_case_path_with_altitude_and_result_keys():
     assert r["tip"]["position"][2] == pytest.approx(ref["tip"]["position"][2], rel=2e-2)  # 0.0880 vs 0.0889
 
 
-def _toml(case):
-    lines = [f'title = "{case["title"]}"']
-    for item in case["segment"]:
-        lines.append("[[segment]]")
-        lines += [f"{k} = {json.dumps(v)}" for k, v in item.items()]
-    for table in ("flight", "aero", "solver"):
-        lines.append(f"[{table}]")
-        lines += [f"{k} = {json.dumps(v) if not isinstance(v, bool) else str(v).lower()}"
-                  for k, v in case[table].items()]
-    return "\n".join(lines) + "\n"
-
-
 def test_rigid_wing_path_through_the_cli(tmp_path):
     """`rigid = true` gives the rigid-wing coefficients (= the lattice on the undeformed geometry); an
     almost infinitely stiff structure gives the same within 1e-5; the trimmed rigid wing meets its weight."""
@@ -209,7 +197,7 @@ def test_rigid_wing_path_through_the_cli(tmp_path):
 
     case = hale.case(alpha=3.0) | {"rigid": True}
     path = tmp_path / "rigid.toml"
-    path.write_text("rigid = true\n" + _toml(case))
+    path.write_text(to_toml(case))
     out = tmp_path / "rigid.json"
     assert main(["solve", str(path), "-o", str(out)]) == 0
     result = json.loads(out.read_text())

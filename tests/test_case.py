@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from morphjax.case import CaseError, load_case
+from morphjax.case import CaseError, load_case, to_toml
 from morphjax.cli import main
 from morphjax.model import build_model
 from morphjax.studies import beams
@@ -92,19 +92,7 @@ def test_valid_case_with_polyline_and_taper():
 
 
 def write_case(path, case):
-    """Write a case dict as TOML (enough of TOML for these cases)."""
-    def value(v):
-        return json.dumps(v) if not isinstance(v, bool) else str(v).lower()
-
-    lines = [f'title = "{case.get("title", "")}"']
-    for table in ("segment", "load"):
-        for item in case.get(table, []):
-            lines.append(f"[[{table}]]")
-            lines += [f"{k} = {value(v)}" for k, v in item.items()]
-    if "solver" in case:
-        lines.append("[solver]")
-        lines += [f"{k} = {value(v)}" for k, v in case["solver"].items()]
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text(to_toml(case))
     return path
 
 
