@@ -12,10 +12,10 @@ as CPU cores unless `NPROC` says otherwise, and each device runs its program on 
 batched LAPACK kernels (LU, triangular solve, ...) split a large enough batch (batch x n^3 >= 2e5, e.g. 3 or
 more 48 x 48 LUs) into tasks on that pool and block the calling pool thread until they are done: when every
 pool thread is such a caller (2 devices on 2 cores, each in a batched LU at the same moment), nobody runs the
-tasks and the sweep hangs for ever. So this module, imported before JAX creates its CPU client, sets `NPROC`
-(unless set) to max(cores, 2 N) for N > 1 forced host devices, leaving pool threads free for the tasks; and
-`sharded` declines to shard over host devices that share a pool of no more threads than devices (it warns
-and runs on the first device: slower, but it cannot hang).
+tasks and the sweep hangs for ever. So this module (imported by morphjax before anything creates JAX's CPU
+client) sets `NPROC` (unless set) to max(cores, 2 N) for N > 1 forced host devices, leaving pool threads free
+for the tasks; and `sharded` declines to shard over host devices that share a pool of no more threads than
+devices (it warns and runs on the first device: slower, but it cannot hang).
 """
 
 import functools

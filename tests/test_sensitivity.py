@@ -173,7 +173,7 @@ def test_vmapped_sweep_equals_single_solves_and_flags_the_diverging_point(swept)
 def test_sweep_sharded_on_two_host_devices_equals_the_unsharded_one(swept, tmp_path):
     _, (y, status) = swept
     script = textwrap.dedent(f"""
-        import json, sys
+        import sys, warnings
         import numpy as np
         import jax
         sys.path.insert(0, {os.path.dirname(__file__)!r})
@@ -182,7 +182,9 @@ def test_sweep_sharded_on_two_host_devices_equals_the_unsharded_one(swept, tmp_p
         from morphjax.sweep import sweep
         assert len(jax.devices()) == 2, jax.devices()
         f = case_function(SWEEP_CASE, SWEEP_INPUTS, SWEEP_OUTPUTS, with_status=True)
-        y, status = sweep(f, sweep_points(), progress=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)  # no falling back to one device
+            y, status = sweep(f, sweep_points(), progress=False)
         np.savez({str(tmp_path / 'sharded.npz')!r}, y=y, converged=status.converged)
     """)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
