@@ -216,20 +216,23 @@ def test_chunked_sweep_checkpoints_and_resumes(tmp_path, capsys):
     np.testing.assert_array_equal(out["sum"], (points + 1.0).sum(1))
 
 
-def test_cli_prints_and_writes_the_jacobian_table(swept, tmp_path, capsys):
-    f, _ = swept
-    path = tmp_path / "case.json"
-    toml = tmp_path / "case.toml"
-    toml.write_text(to_toml(SWEEP_CASE))
-    code = cli.main(["solve", str(toml), "-o", str(path), "--sensitivities", *SWEEP_INPUTS, "--", *SWEEP_OUTPUTS])
-    assert code == 0
+def test_cli_prints_and_writes_the_jacobian_table(tmp_path, capsys):
+    """`morphjax solve --sensitivities`, with the flight and section inputs the other tests leave out
+    (density, Mach, chord, the viscous polar), against central differences."""
+    case = SWEEP_CASE | {"flight": SWEEP_CASE["flight"] | {"mach": 0.2}, "aero": {"viscous": [0.01, 0.005]}}
+    inputs = ["flight.density", "flight.mach", "segment.0.chord", "aero.viscous.1"]
+    outputs = ["aero.CL", "aero.CD", "tip.displacement.2", "root.bending_moment"]
+    path, toml = tmp_path / "result.json", tmp_path / "case.toml"
+    toml.write_text(to_toml(case))
+    assert cli.main(["solve", str(toml), "-o", str(path), "--sensitivities", *inputs, "--", *outputs]) == 0
     out = capsys.readouterr().out
-    assert "| output | value | d/d flight.speed | d/d flight.alpha |" in out and "| aero.CL |" in out
+    assert "| output | value | d/d flight.density | d/d flight.mach |" in out and "| aero.CD |" in out
     J = np.array(json.loads(path.read_text())["sensitivities"]["jacobian"])
-    x0 = f.x0
+    f = value_and_jacobian(case_function(case, inputs, outputs))  # the same program: compiled once
+    x0 = np.array([hale.DENSITY, 0.2, hale.CHORD, 0.005])
     fd = np.stack([(np.asarray(f(x0 + h * e)[0]) - np.asarray(f(x0 - h * e)[0])) / (2 * h)
-                   for h, e in zip([1e-4, 1e-4], np.eye(2))], axis=1)
-    np.testing.assert_allclose(J, fd, rtol=1e-5)
+                   for h, e in zip([1e-5, 1e-4, 1e-4, 1e-5], np.eye(4))], axis=1)
+    np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-9 * np.abs(J).max())
+    assert np.all(np.abs(J).max(axis=0) > 0)
     assert cli.main(["solve", str(toml), "--sensitivities", "flight.sped", "--", "aero.CL"]) == 2
     assert "flight.sped: unknown key" in capsys.readouterr().err
-
