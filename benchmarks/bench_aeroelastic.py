@@ -29,9 +29,8 @@ OUT = Path(__file__).parent / "results"
 ELEMENTS = 20
 
 
-def bench(trimmed, repeats=20):
-    weight = 280.0 if trimmed else 0.0  # about the untrimmed 2 deg lift, so alpha stays near 2 deg
-    case = load_case(hale.case(alpha=2.0 if not trimmed else 1.0, elements=ELEMENTS, weight=weight))
+def timed_solve(case, repeats):
+    """(solution, compile time s, warm solve times s) of `solve_aeroelastic` for a validated case."""
     topology, config, params = aeroelastic_problem(case, build_model(case))
     options = solver_options(case)
     t0 = time.perf_counter()
@@ -44,6 +43,13 @@ def bench(trimmed, repeats=20):
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(params))
         times.append(time.perf_counter() - t0)
+    return sol, compile_s, times
+
+
+def bench(trimmed, repeats=20):
+    weight = 280.0 if trimmed else 0.0  # about the untrimmed 2 deg lift, so alpha stays near 2 deg
+    case = load_case(hale.case(alpha=2.0 if not trimmed else 1.0, elements=ELEMENTS, weight=weight))
+    sol, compile_s, times = timed_solve(case, repeats)
     return {"case": "trimmed" if trimmed else "untrimmed, alpha 2 deg", "compile_s": compile_s,
             "warm_ms": 1e3 * float(np.median(times)), "best_ms": 1e3 * float(np.min(times)),
             "newton_iterations": int(sol.status.iterations), "continuation_steps": int(sol.status.steps),

@@ -8,17 +8,15 @@ import sys
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
 import morphjax  # noqa: F401
-from morphjax.api import actuation_energy, aeroelastic_problem, solver_options
+from morphjax.api import actuation_energy
 from morphjax.case import load_case
-from morphjax.equilibrium import solve_aeroelastic
-from morphjax.model import build_model
 from morphjax.studies import hale
 
 sys.path.insert(0, str(Path(__file__).parent))
+from bench_aeroelastic import timed_solve  # noqa: E402
 from bench_beam import machine  # noqa: E402
 
 OUT = Path(__file__).parent / "results"
@@ -28,19 +26,7 @@ CASE = hale.case(2.0, weight=200.0) | {"fold": [{"node": 12, "angle": 20.0}],
 
 
 def main(repeats=10):
-    case = load_case(CASE)
-    topology, config, params = aeroelastic_problem(case, build_model(case))
-    options = solver_options(case)
-    t0 = time.perf_counter()
-    compiled = solve_aeroelastic.lower(topology, config, params, options).compile()
-    compile_s = time.perf_counter() - t0
-    sol = compiled(params)
-    jax.block_until_ready(sol)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(params))
-        times.append(time.perf_counter() - t0)
+    sol, compile_s, times = timed_solve(load_case(CASE), repeats)
     actuation_energy(CASE, points=2)  # compiles the moment functions
     t0 = time.perf_counter()
     path = actuation_energy(CASE, points=20)

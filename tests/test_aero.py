@@ -474,13 +474,11 @@ def _deformed_case(hinge):
 _CASES = {"mirror-hinge": (True, None, True), "full-finite-wake": (False, 40.0, False)}
 
 
-@pytest.fixture(scope="module", params=list(_CASES))
-def load_jacobians(request):
-    """Plain loads (jitted), their jax.jacfwd and the fast stiffness, for one case."""
-    symmetric, wake_length, hinge = _CASES[request.param]
+def _stiffness_and_jacfwd(hinge, **kw):
+    """On the deformed test wing at M 0.4: the jitted nodal loads(q, alpha), q0, their jax.jacfwd (jq, ja)
+    and the fast stiffness (res, st) with the settings kw."""
     x, R, s = _deformed_case(hinge)
     f = flight(3.0, 0.4, (0.01, 0.02), speed=30.0, density=1.1)
-    kw = dict(symmetric=symmetric, wake_length=wake_length)
 
     def loads(q, alpha):
         return nodal_loads(x + q[:, :3], exp_so3(q[:, 3:]) @ R, s, f._replace(alpha=alpha), **kw)
@@ -488,7 +486,14 @@ def load_jacobians(request):
     q0 = jnp.zeros((x.shape[0], 6))
     jq, ja = jax.jit(jax.jacfwd(loads, argnums=(0, 1)))(q0, f.alpha)
     res, st = jax.jit(lambda x, R, s, f: solve_aero_with_stiffness(x, R, s, f, **kw))(x, R, s, f)
-    loads = jax.jit(loads)
+    return jax.jit(loads), q0, f, jq, ja, res, st
+
+
+@pytest.fixture(scope="module", params=list(_CASES))
+def load_jacobians(request):
+    """Plain loads (jitted), their jax.jacfwd and the fast stiffness, for one case."""
+    symmetric, wake_length, hinge = _CASES[request.param]
+    loads, q0, f, jq, ja, res, st = _stiffness_and_jacfwd(hinge, symmetric=symmetric, wake_length=wake_length)
     return dict(loads=loads, q0=q0, alpha=f.alpha, jq=jq, ja=ja, res=res, st=st,
                 plain=loads(q0, f.alpha))
 
@@ -623,20 +628,11 @@ def test_lattice_tends_to_strip_theory_at_high_aspect_ratio(solve_sym, solve_str
 def test_strip_stiffness_equals_jacfwd_and_finite_differences(symmetric):
     """Strip stiffness (local per-panel path) = jax.jacfwd of the strip nodal loads to 1e-10, and
     central finite differences (step 1e-5) to 1e-6; deformed, swept, twisted wing with a hinge, M 0.4."""
-    x, R, s = _deformed_case(True)
-    f = flight(3.0, 0.4, (0.01, 0.02), speed=30.0, density=1.1)
     kw = dict(symmetric=symmetric, strip=True)
-
-    def loads(q, alpha):
-        return nodal_loads(x + q[:, :3], exp_so3(q[:, 3:]) @ R, s, f._replace(alpha=alpha), **kw)
-
-    q0 = jnp.zeros((x.shape[0], 6))
-    jq, ja = jax.jit(jax.jacfwd(loads, argnums=(0, 1)))(q0, f.alpha)
-    res, st = jax.jit(lambda x, R, s, f: solve_aero_with_stiffness(x, R, s, f, **kw))(x, R, s, f)
+    loads, q0, f, jq, ja, res, st = _stiffness_and_jacfwd(True, **kw)
     np.testing.assert_allclose(st.dq, jq, rtol=0, atol=1e-10 * float(jnp.abs(jq).max()))
     np.testing.assert_allclose(st.dalpha, ja, rtol=0, atol=1e-10 * float(jnp.abs(ja).max()))
-    loads = jax.jit(loads)
-    plain = solve_aero(x, R, s, f, **kw)
+    plain = solve_aero(*_deformed_case(True), f, **kw)
     np.testing.assert_allclose(jnp.concatenate([res.force, res.moment], -1), loads(q0, f.alpha),
                                rtol=1e-12, atol=1e-12)
     for k in ("gamma", "CL", "CDv", "CDi"):
