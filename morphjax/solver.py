@@ -8,7 +8,9 @@ The load parameter lam goes from 0 to 1 in adaptive steps. At each step the firs
 last converged state is the tangent predictor of eq. 18 (J dz = -R(lam + dlam)), the following ones correct at
 constant lam. A step that fails (no convergence within `max_iterations`, a non-finite value, a singular
 tangent, a tangent whose determinant changed sign) is halved and retried; a step that converges in few
-iterations lets the next one grow.
+iterations lets the next one grow. The loop is flat (one turn, one Newton iteration; `_iteration`), and under
+`jax.vmap` a queue (`_queue`) iterates a few points at a time and refills the lane of a point that is done, so
+points with short and long paths share a batch at the cost of their own paths.
 
 The linear solve (`linear_solve`) is a dense LU with partial pivoting, or, for a chain Jacobian (a clamped
 chain of beam elements without hinges: node-major dofs, each node coupled to its neighbours only, detected at
@@ -17,11 +19,13 @@ O(n) instead of O(n^3). Either way the sign of det J comes with the factorisatio
 """
 
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_batching import custom_vmap
 
 
 @dataclass(frozen=True)
@@ -162,75 +166,160 @@ def linear_solve(J, rhs, options=None):
     return jax.lax.cond(ok, lambda: (x, sign), lambda: _lu_solve(J, rhs))
 
 
-def newton(residual, update, state, params, lam, length, options):
-    """Newton iterations at fixed lam.
+class _Carry(NamedTuple):
+    """The solver's loop state. One turn of the loop is one Newton iteration; a continuation step ends (and
+    the next begins) inside the loop, so the loop is flat: under `jax.vmap` a point that needs many steps
+    does not hold the others' Newton iterations back, and `_queue` can refill a finished point's lane."""
+
+    state: object  # the Newton iterate
+    base: object  # the state at the last converged load level
+    lam: jnp.ndarray  # last converged load level
+    dlam: jnp.ndarray  # current step size
+    target: jnp.ndarray  # load level of the current step
+    it: jnp.ndarray  # Newton iterations (evaluations) in the current step
+    dz_prev: jnp.ndarray  # |dz|_inf of the previous iteration of the step
+    hist: jnp.ndarray  # (max_iterations + 1,) residual norms of the current step
+    rn: jnp.ndarray  # ||r|| at the last evaluated state
+    its: jnp.ndarray  # Newton iterations (increments applied) in all
+    steps: jnp.ndarray  # continuation steps attempted
+    sign0: jnp.ndarray  # sign of det J at the first converged step (0 before it)
+    singular: jnp.ndarray  # a step was refused because det J changed sign
+    history: jnp.ndarray  # hist of the last finished step
+
+
+def _start(state0, options):
+    nan = jnp.full(options.max_iterations + 1, jnp.nan)
+    zero, inf = jnp.array(0), jnp.array(jnp.inf)
+    dlam = jnp.array(1.0 / options.steps)
+    return _Carry(state0, state0, jnp.array(0.0), dlam, jnp.minimum(dlam, 1.0), zero, inf, nan, inf, zero, zero,
+                  jnp.array(0.0), jnp.array(False), nan)
+
+
+def _running(options, c):
+    return (c.lam < 1.0) & (c.dlam >= options.min_step) & (c.steps < options.max_steps)
+
+
+def _select(pred, a, b):
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
+
+
+def _iteration(residual, update, options, c, params, length):
+    """One Newton iteration at the current step's load level, and the step's end when it has converged or
+    failed.
 
     Converged at a state whose residual or increment is within tolerance (that increment is not applied), or
     after applying an increment dz_k that quadratic convergence shows to be the last one needed: |dz_k| within
     100 tol_dz (the increment test, tol_dz = tol 1e-2 max(length, 1)) and the next one, predicted from the
     contraction, |dz_k|^3 / |dz_(k-1)|^2 (Newton: |dz_(k+1)| ~ C |dz_k|^2), within tol_dz / 100. That state
-    is the one the confirming iteration would return, without evaluating and factoring its Jacobian.
+    is the one the confirming iteration would return, without evaluating and factoring its Jacobian. Failed:
+    a non-finite residual or increment, or no convergence after `max_iterations` increments.
 
-    Returns (state, converged, iterations (increments applied), residual_norm (at the last evaluated state),
-    history, sign of det J at the last evaluated state)."""
-    hist0 = jnp.full(options.max_iterations + 1, jnp.nan)
+    At the step's end a converged step whose tangent has another determinant sign than the first converged
+    step is refused like a failed one (the path crossed a singular tangent: static divergence, or a limit
+    point such as the largest lift a trimmed wing can make; the equilibrium beyond it belongs to another
+    branch). A refused step is halved and retried from the last converged state; one that converged within
+    `fast_iterations` doubles the next step.
+    """
     tol_dz = options.tolerance * 1e-2 * jnp.maximum(length, 1.0)
+    r, J, scale = residual(c.state, params, c.target)
+    rn = jnp.linalg.norm(r)
+    dz, sign = linear_solve(J, -r, options)
+    dz_inf = jnp.max(jnp.abs(dz), initial=0.0)
+    finite = jnp.isfinite(rn) & jnp.all(jnp.isfinite(dz))
+    done = finite & ((rn <= options.tolerance * scale) | (dz_inf <= tol_dz))
+    stop = finite & ~done & (dz_inf <= 1e2 * tol_dz) & (dz_inf**3 <= 1e-2 * tol_dz * c.dz_prev**2)
+    state = _select(done, c.state, update(c.state, dz, params))
+    hist = c.hist.at[c.it].set(rn)
+    it = c.it + 1
+    going = c._replace(state=state, it=it, dz_prev=dz_inf, hist=hist, rn=rn)
 
-    def body(carry):
-        s, _, it, _, hist, _, _, dz_prev, _ = carry
-        r, J, scale = residual(s, params, lam)
-        rn = jnp.linalg.norm(r)
-        dz, sign = linear_solve(J, -r, options)
-        dz_inf = jnp.max(jnp.abs(dz), initial=0.0)
-        ok_r = rn <= options.tolerance * scale
-        ok_dz = dz_inf <= tol_dz
-        last = (dz_inf <= 1e2 * tol_dz) & (dz_inf**3 <= 1e-2 * tol_dz * dz_prev**2)
-        finite = jnp.isfinite(rn) & jnp.all(jnp.isfinite(dz))
-        done = finite & (ok_r | ok_dz)
-        stop = finite & ~done & last
-        s_new = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), s, update(s, dz, params))
-        return s_new, done | stop, it + 1, rn, hist.at[it].set(rn), ~finite, sign, dz_inf, stop
+    # the step's end
+    converged = done | stop
+    increments = it - 1 + stop
+    sign0 = jnp.where(converged & (c.sign0 == 0), sign, c.sign0)
+    crossed = converged & (sign != sign0)
+    ok = converged & ~crossed
+    grow = jnp.where(increments <= options.fast_iterations, 2.0, 1.0)
+    lam = jnp.where(ok, c.target, c.lam)
+    dlam = jnp.where(ok, c.dlam * grow, 0.5 * c.dlam)
+    base = _select(ok, state, c.base)
+    ended = _start(base, options)._replace(
+        base=base, lam=lam, dlam=dlam, target=jnp.minimum(lam + dlam, 1.0), rn=rn, its=c.its + increments,
+        steps=c.steps + 1, sign0=sign0, singular=c.singular | crossed, history=hist)
+    return _select(converged | ~finite | (it > options.max_iterations), ended, going)
 
-    def cond(carry):
-        _, done, it, _, _, bad, _, _, _ = carry
-        return ~done & ~bad & (it <= options.max_iterations)
 
-    init = (state, jnp.array(False), jnp.array(0), jnp.array(jnp.inf), hist0, jnp.array(False), jnp.array(1.0),
-            jnp.array(jnp.inf), jnp.array(False))
-    s, done, it, rn, hist, _, sign, _, stop = jax.lax.while_loop(cond, body, init)
-    return s, done, it - 1 + stop, rn, hist, sign
+def _outcome(c):
+    converged = c.lam >= 1.0
+    return c.base, Status(converged, c.lam, c.its, c.steps, c.rn, c.singular & ~converged, c.history)
+
+
+def _loop(step, options, state0, params, length):
+    c = jax.lax.while_loop(partial(_running, options), lambda c: step(c, params, length), _start(state0, options))
+    return _outcome(c)
+
+
+def lanes(n):
+    """Points solved at once when `solve` runs under `jax.vmap` over n points: all n on an accelerator; on a
+    CPU, where a batched iteration costs per point about what a single one does, a quarter of them (at least
+    2), refilled as points finish (`_queue`)."""
+    return n if jax.default_backend() != "cpu" else min(n, max(2, -(-n // 4)))
+
+
+def _queue(step, options, n, batched, state0, params, length):
+    """`solve` over n points (the `jax.vmap` rule): k = `lanes`(n) lanes iterate in lockstep; when a lane's
+    point has finished (converged or given up), its outcome is stored and the lane takes the next point.
+
+    A batched `while_loop` runs until its slowest point is done, every lane computing meanwhile, so n points
+    whose Newton paths differ (1 to 3 continuation steps, 6 to 50 iterations) cost n times the longest path;
+    the queue costs about the sum of the paths (divided among k lanes), with the same result for every point."""
+    k = lanes(n)
+    if k >= n:
+        full = jax.tree_util.tree_map(lambda a, b: a if b else jnp.broadcast_to(a, (n,) + jnp.shape(a)),
+                                      (state0, params, length), tuple(batched))
+        out = jax.vmap(partial(_loop, step, options))(*full)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    def at(i, tree, flags):  # point i of the batched leaves; the others are shared
+        return jax.tree_util.tree_map(lambda a, b: a[i] if b else a, tree, flags)
+
+    b_state, b_params, b_length = batched
+    start = jax.vmap(lambda i: _start(at(i, state0, b_state), options))
+    lane_step = jax.vmap(lambda c, i: step(c, at(i, params, b_params), at(i, length, b_length)))
+    running = jax.vmap(partial(_running, options))
+    select = jax.vmap(_select)
+    shapes = jax.eval_shape(lambda: jax.vmap(_outcome)(start(jnp.arange(n))))
+    out = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+
+    def body(q):
+        c, point, active, next_point, out = q
+        c = select(running(c), lane_step(c, point), c)  # (per lane: rows of c, point)
+        finished = active & ~running(c)
+        out = jax.tree_util.tree_map(lambda o, r: o.at[jnp.where(finished, point, n)].set(r, mode="drop"),
+                                     out, jax.vmap(_outcome)(c))
+        new = next_point + jnp.cumsum(finished) - 1
+        take = finished & (new < n)
+        point = jnp.where(take, new, point)
+        c = select(take, start(point), c)
+        return c, point, (active & ~finished) | take, next_point + jnp.sum(take), out
+
+    point = jnp.arange(k)
+    init = (start(point), point, jnp.ones(k, bool), jnp.array(k), out)
+    out = jax.lax.while_loop(lambda q: jnp.any(q[2]), body, init)[-1]
+    return out, jax.tree_util.tree_map(lambda _: True, out)
 
 
 def solve(residual, update, state0, params, length, options=Options()):
-    """Continuation in lam from 0 to 1; returns (state at the last converged level, Status).
+    """Continuation in lam from 0 to 1 (adaptive steps, Newton at each, `_iteration`); returns (state at the
+    last converged level, Status). length: a characteristic length (m) for the increment test.
 
-    A converged step whose tangent has another determinant sign than the first converged step is refused
-    like a failed one: the path crossed a singular tangent (static divergence, a limit point such as the
-    largest lift a trimmed wing can make), and the equilibrium beyond it belongs to another branch.
-    length: a characteristic length (m) for the increment test.
-    """
-
-    def body(c):
-        state, lam, dlam, its, steps, rn, sign0, singular, hist = c
-        target = jnp.minimum(lam + dlam, 1.0)
-        s_new, ok, it, r_new, h, sign = newton(residual, update, state, params, target, length, options)
-        sign0 = jnp.where(ok & (sign0 == 0), sign, sign0)
-        crossed = ok & (sign != sign0)
-        ok = ok & ~crossed
-        state = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), s_new, state)
-        grow = jnp.where(it <= options.fast_iterations, 2.0, 1.0)
-        return (state, jnp.where(ok, target, lam), jnp.where(ok, dlam * grow, 0.5 * dlam), its + it,
-                steps + 1, r_new, sign0, singular | crossed, h)
-
-    def cond(c):
-        _, lam, dlam, _, steps, _, _, _, _ = c
-        return (lam < 1.0) & (dlam >= options.min_step) & (steps < options.max_steps)
-
-    init = (state0, jnp.array(0.0), jnp.array(1.0 / options.steps), jnp.array(0), jnp.array(0),
-            jnp.array(jnp.inf), jnp.array(0.0), jnp.array(False), jnp.full(options.max_iterations + 1, jnp.nan))
-    state, lam, _, its, steps, rn, _, singular, hist = jax.lax.while_loop(cond, body, init)
-    converged = lam >= 1.0
-    return state, Status(converged, lam, its, steps, rn, singular & ~converged, hist)
+    Under `jax.vmap` the points go through `_queue`: each keeps its own path and its own result. The result
+    carries no derivative (the inputs are `stop_gradient`ed; `implicit.root` differentiates the converged
+    state)."""
+    step = partial(_iteration, residual, update, options)
+    run = custom_vmap(partial(_loop, step, options))
+    run.def_vmap(partial(_queue, step, options))
+    return run(*jax.lax.stop_gradient((state0, params, length)))
 
 
 class ConvergenceError(RuntimeError):

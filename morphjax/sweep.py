@@ -2,9 +2,10 @@
 visible devices with `jax.shard_map`, chunked on the host with a progress bar and a checkpoint file.
 
 A point's function is any pure function of one point, typically `case_function(..., with_status=True)`;
-under `jax.vmap` each point keeps its own Newton and continuation path (a batched `while_loop` stops
-updating a point once it is done), so a point that fails (diverges, cannot be trimmed) is reported by its
-own status and leaves the others untouched. On CPU, `XLA_FLAGS=--xla_force_host_platform_device_count=N`
+under `jax.vmap` each point keeps its own Newton and continuation path (the solver's queue, `solver._queue`,
+iterates `solver.lanes(n)` points at a time and gives a finished point's lane to the next one), so a point
+that fails (diverges, cannot be trimmed) is reported by its own status and leaves the others untouched, and
+a few points with long paths do not make the whole batch wait. On CPU, `XLA_FLAGS=--xla_force_host_platform_device_count=N`
 (set before JAX starts) gives N host devices to shard over.
 
 Host devices and the intra-op thread pool: all host devices share one XLA:CPU intra-op pool, of as many threads

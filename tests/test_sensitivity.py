@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from morphjax import cli
+from morphjax import cli, solver
 from morphjax.case import CaseError, load_case, to_toml
 from morphjax.sensitivity import case_function, case_value, value_and_jacobian, with_values
 from morphjax.studies import hale
@@ -192,6 +192,33 @@ def test_sweep_sharded_on_two_host_devices_equals_the_unsharded_one(swept, tmp_p
     sharded = np.load(tmp_path / "sharded.npz")
     np.testing.assert_array_equal(sharded["converged"], status.converged)
     np.testing.assert_allclose(sharded["y"], y, rtol=1e-12)
+
+
+def cubic(x, load, lam):
+    """r = x^3 + x / 10 - lam load: Newton from 0 overshoots to lam load / 0.1, so larger loads need more
+    iterations and, with 8 of them per step, continuation steps."""
+    r = x**3 + 0.1 * x - lam * load
+    return r, jnp.diag(3.0 * x**2 + 0.1), jnp.abs(lam * load) + 1e-300
+
+
+@pytest.mark.parametrize("n", [2, 11])
+def test_vmapped_solve_queues_points_and_keeps_each_path(n):
+    """Under vmap the solver iterates `solver.lanes(n)` points at once and refills a lane when its point
+    is done (11 points: 3 lanes; 2 points: both at once). Every point's state and status equal its own
+    solve's, whatever its neighbours' paths (1 to 7 continuation steps here)."""
+    options = solver.Options(max_iterations=8)
+    loads = jnp.logspace(-2, 3, n)
+
+    def solve(load):
+        return solver.solve(cubic, lambda x, dz, p: x + dz, jnp.zeros(1), load, 1.0, options)
+
+    assert solver.lanes(n) == min(n, 3)
+    x, status = jax.jit(jax.vmap(solve))(loads)
+    singles = [jax.jit(solve)(load) for load in loads]
+    assert len({int(s[1].steps) for s in singles}) >= min(n, 3) and bool(jnp.all(status.converged))
+    np.testing.assert_allclose(x, jnp.stack([s[0] for s in singles]), rtol=1e-14)
+    for field in ("iterations", "steps", "load_level", "residual_norm"):
+        np.testing.assert_array_equal(getattr(status, field), [getattr(s[1], field) for s in singles])
 
 
 def test_chunked_sweep_checkpoints_and_resumes(tmp_path, capsys):
