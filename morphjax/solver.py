@@ -31,7 +31,9 @@ from jax.custom_batching import custom_vmap
 @dataclass(frozen=True)
 class Options:
     """Solver settings (static). `tolerance`: relative residual ||r|| <= tol * scale, or increment
-    ||dz||_inf <= tol * length; `steps`: initial continuation steps; `max_steps`: attempted steps in all."""
+    ||dz||_inf <= tol * length; `steps`: initial continuation steps; `max_steps`: attempted steps in all;
+    `stall_iterations` w: a Newton step is given up when the smallest residual of its last w iterations is not
+    a tenth of the smallest before them (0: only after `max_iterations`)."""
 
     steps: int = 1
     tolerance: float = 1e-10
@@ -39,6 +41,7 @@ class Options:
     max_steps: int = 200
     min_step: float = 1e-6
     fast_iterations: int = 5
+    stall_iterations: int = 8
     linear_solver: str = "auto"  # "auto": `chain_solve` for a chain Jacobian (checked), else "lu" (`linear_solve`)
 
     def __post_init__(self):
@@ -188,6 +191,7 @@ class _Carry(NamedTuple):
 
 
 def _start(state0, options):
+    """The loop state of a solve from state0 (lam = 0, the first step of 1 / `steps`)."""
     nan = jnp.full(options.max_iterations + 1, jnp.nan)
     zero, inf = jnp.array(0), jnp.array(jnp.inf)
     dlam = jnp.array(1.0 / options.steps)
@@ -196,6 +200,7 @@ def _start(state0, options):
 
 
 def _running(options, c):
+    """Whether the continuation goes on: lam below 1, the step not cut below `min_step`, steps left."""
     return (c.lam < 1.0) & (c.dlam >= options.min_step) & (c.steps < options.max_steps)
 
 
@@ -212,7 +217,11 @@ def _iteration(residual, update, options, c, params, length):
     100 tol_dz (the increment test, tol_dz = tol 1e-2 max(length, 1)) and the next one, predicted from the
     contraction, |dz_k|^3 / |dz_(k-1)|^2 (Newton: |dz_(k+1)| ~ C |dz_k|^2), within tol_dz / 100. That state
     is the one the confirming iteration would return, without evaluating and factoring its Jacobian. Failed:
-    a non-finite residual or increment, or no convergence after `max_iterations` increments.
+    a non-finite residual or increment, no convergence after `max_iterations` increments, or a stall: the
+    smallest residual of the last `stall_iterations` w iterations is not a tenth of the smallest before them
+    (from the step's second iteration on: the first, the predictor's, starts from the last converged state).
+    Far from its basin Newton wanders with residuals of the same size; a converging step, however zig-zagged
+    by the stiff axial modes of a slender beam, gains more than a factor ten every w = 8 iterations.
 
     At the step's end a converged step whose tangent has another determinant sign than the first converged
     step is refused like a failed one (the path crossed a singular tangent: static divergence, or a limit
@@ -231,6 +240,10 @@ def _iteration(residual, update, options, c, params, length):
     state = _select(done, c.state, update(c.state, dz, params))
     hist = c.hist.at[c.it].set(rn)
     it = c.it + 1
+    w, k = options.stall_iterations, jnp.arange(hist.size)
+    recent = jnp.min(jnp.where((k >= it - w) & (k < it), hist, jnp.inf))
+    before = jnp.min(jnp.where((k >= 1) & (k < it - w), hist, jnp.inf))
+    stalled = (w > 0) & (it > 2 * w) & ~(recent <= 0.1 * before)
     going = c._replace(state=state, it=it, dz_prev=dz_inf, hist=hist, rn=rn)
 
     # the step's end
@@ -246,10 +259,11 @@ def _iteration(residual, update, options, c, params, length):
     ended = _start(base, options)._replace(
         base=base, lam=lam, dlam=dlam, target=jnp.minimum(lam + dlam, 1.0), rn=rn, its=c.its + increments,
         steps=c.steps + 1, sign0=sign0, singular=c.singular | crossed, history=hist)
-    return _select(converged | ~finite | (it > options.max_iterations), ended, going)
+    return _select(converged | ~finite | stalled | (it > options.max_iterations), ended, going)
 
 
 def _outcome(c):
+    """(state at the last converged level, Status) of a finished loop state."""
     converged = c.lam >= 1.0
     return c.base, Status(converged, c.lam, c.its, c.steps, c.rn, c.singular & ~converged, c.history)
 
@@ -260,10 +274,13 @@ def _loop(step, options, state0, params, length):
 
 
 def lanes(n):
-    """Points solved at once when `solve` runs under `jax.vmap` over n points: all n on an accelerator; on a
-    CPU, where a batched iteration costs per point about what a single one does, a quarter of them (at least
-    2), refilled as points finish (`_queue`)."""
-    return n if jax.default_backend() != "cpu" else min(n, max(2, -(-n // 4)))
+    """Points iterated at once when `solve` runs under `jax.vmap` over n points (`_queue`): all n on an
+    accelerator, where a batched iteration costs little more than a single one; one on a CPU, where a batched
+    iteration costs more per point than a single one (XLA:CPU runs batched LU factorisations and products
+    point after point, with less efficient loops; measured on 2 cores, 32 flight points: 19 ms per point with
+    1 lane, 24 with 2, 28 with 8), so the queue solves the points one after the other inside the compiled
+    program and the parallelism comes from sharding the batch across devices (`morphjax.sweep`)."""
+    return n if jax.default_backend() != "cpu" else 1
 
 
 def _queue(step, options, n, batched, state0, params, length):

@@ -201,24 +201,42 @@ def cubic(x, load, lam):
     return r, jnp.diag(3.0 * x**2 + 0.1), jnp.abs(lam * load) + 1e-300
 
 
-@pytest.mark.parametrize("n", [2, 11])
-def test_vmapped_solve_queues_points_and_keeps_each_path(n):
-    """Under vmap the solver iterates `solver.lanes(n)` points at once and refills a lane when its point
-    is done (11 points: 3 lanes; 2 points: both at once). Every point's state and status equal its own
-    solve's, whatever its neighbours' paths (1 to 7 continuation steps here)."""
+@pytest.mark.parametrize("n, lanes", [(2, 2), (11, 3), (11, 1)])
+def test_vmapped_solve_queues_points_and_keeps_each_path(n, lanes, monkeypatch):
+    """Under vmap the solver iterates `solver.lanes(n)` points at once and refills a lane when its point is
+    done (11 points through 3 lanes or through 1; 2 points both at once). Every point's state and status
+    equal its own solve's, whatever its neighbours' paths (1 to 7 continuation steps here)."""
+    monkeypatch.setattr(solver, "lanes", lambda m: min(m, lanes))
     options = solver.Options(max_iterations=8)
     loads = jnp.logspace(-2, 3, n)
 
     def solve(load):
         return solver.solve(cubic, lambda x, dz, p: x + dz, jnp.zeros(1), load, 1.0, options)
 
-    assert solver.lanes(n) == min(n, 3)
     x, status = jax.jit(jax.vmap(solve))(loads)
     singles = [jax.jit(solve)(load) for load in loads]
     assert len({int(s[1].steps) for s in singles}) >= min(n, 3) and bool(jnp.all(status.converged))
     np.testing.assert_allclose(x, jnp.stack([s[0] for s in singles]), rtol=1e-14)
     for field in ("iterations", "steps", "load_level", "residual_norm"):
         np.testing.assert_array_equal(getattr(status, field), [getattr(s[1], field) for s in singles])
+
+
+def test_a_wandering_newton_step_is_given_up_early():
+    """r = x^3 - 2 x + 2 from x = 0: Newton cycles 0, 1, 0, 1, ... (residuals 2, 1, 2, 1). The step stalls
+    (no tenfold gain over 8 iterations) and is given up after 17 evaluations instead of 26."""
+    def cycle(x, _, lam):
+        return x**3 - 2.0 * x + 2.0 * lam, jnp.diag(3.0 * x**2 - 2.0), 2.0
+
+    def first_step(stall):
+        options = solver.Options(max_steps=1, stall_iterations=stall)
+        return jax.jit(solver.solve, static_argnums=(0, 1, 5))(cycle, lambda x, dz, p: x + dz, jnp.zeros(1),
+                                                              0.0, 1.0, options)[1]
+
+    stalled, patient = first_step(8), first_step(0)
+    assert not stalled.converged and not patient.converged
+    np.testing.assert_allclose(stalled.history[:17], np.tile([2.0, 1.0], 9)[:17], rtol=1e-12)
+    assert int(stalled.iterations) == 16 and np.isnan(stalled.history[17])
+    assert int(patient.iterations) == 25 and np.isfinite(patient.history).all()
 
 
 def test_chunked_sweep_checkpoints_and_resumes(tmp_path, capsys):
