@@ -1,0 +1,508 @@
+"""The ATR 42 winglet study's report: `results.json` (notes/winglet_results_schema.md) -> report.md and CSVs.
+
+Pure post-processing of the results dictionary: no solve, no JAX. `check_results` validates the schema and
+names the first missing or malformed key; `write_report` writes `report.md` (paper section 9 beside ours,
+Tables 3-6, decisions, per-point tables) and the CSV files, each atomically.
+"""
+
+import csv
+import io
+import math
+import os
+import tempfile
+from pathlib import Path
+
+CASES = ("original", "morphing", "fixed_flight", "fixed_cruise")
+WINGLETS = CASES[1:]
+LABELS = {"original": "Original", "morphing": "Morphing winglet", "fixed_flight": "Fixed winglet flight",
+          "fixed_cruise": "Fixed winglet cruise"}
+ANGLES = ("fold", "shear", "twist")
+MECHANISMS = ("fold", "shear", "twist", "shear_with_skin", "shear_with_skin_paper")
+MEASURES = ("work", "clipped", "energy")
+RBM_ACTIVE = 0.995  # a point's RBM bound counts as active at rbm >= 0.995 rbm_allow
+
+_TOP = ("quick", "wing", "mission", "weights", "rbm_allow", "rbm_allow_per_point", "cases", "transitions",
+        "actuation", "loads", "shapes", "decisions", "discussion", "timing")
+_WING = ("span", "area", "aspect_ratio", "root_chord", "tip_chord", "winglet_length", "winglet_area", "elements")
+_POINT = ("phase", "altitude", "eas", "tas", "mach", "mass", "weight", "dive_eas", "dive_tas", "dive_mach",
+          "distance")
+_PER_POINT = ("drag", "rbm", "cl_min", "cl_max", "cl_min_dive", "cl_max_dive", "induced_drag", "viscous_drag",
+              "alpha")
+_CASE = ("angles", *_PER_POINT, "kkt", "energy", "relative_energy")
+_START = ("straight", "previous", "fixed_flight", "chosen")
+_ACTUATION = (*MEASURES, "total_work", "total_clipped", "total_energy")
+_LOADS = ("fold_moment", "shear_moment", "twist_moment", "tip_force_lift", "tip_force_chord")
+_SHAPE = ("beam", "leading_edge", "trailing_edge")
+_TIMING = ("total_s", "compile_s", "machine")
+
+
+class ResultsKeyError(KeyError):
+    """A key of the results schema is missing; the message names its dotted path (e.g. ``cases.morphing.kkt``)."""
+
+    def __str__(self):
+        return self.args[0]
+
+
+def _keys(tree, path, keys):
+    """Raise ResultsKeyError naming `path.key` for the first of `keys` missing from the dict `tree`."""
+    if not isinstance(tree, dict):
+        raise ValueError(f"results: '{path}' must be a JSON object, got {type(tree).__name__}")
+    for key in keys:
+        if key not in tree:
+            raise ResultsKeyError(f"results: missing key '{path + '.' if path else ''}{key}'")
+
+
+def _length(value, path, length):
+    """Raise ValueError unless `value` is a list of `length` entries."""
+    if not isinstance(value, list) or len(value) != length:
+        got = f"{len(value)} entries" if isinstance(value, list) else type(value).__name__
+        raise ValueError(f"results: '{path}' must be a list of {length} entries, got {got}")
+
+
+def check_results(results):
+    """Validate `results` against the schema (notes/winglet_results_schema.md); return n, the flight points.
+
+    Raises ResultsKeyError (a KeyError) naming the first missing key path, or ValueError naming a list of the
+    wrong length (per point: n; per transition: n + 1; angles: [fold, shear, twist]).
+    """
+    _keys(results, "", _TOP)
+    _keys(results["wing"], "wing", _WING)
+    n = len(results["mission"])
+    if n < 2:
+        raise ValueError(f"results: 'mission' must list at least 2 flight points, got {n}")
+    for k, point in enumerate(results["mission"]):
+        _keys(point, f"mission.{k}", _POINT)
+    for key in ("weights", "rbm_allow_per_point"):
+        _length(results[key], key, n)
+    _keys(results["cases"], "cases", CASES)
+    for name in CASES:
+        case, path = results["cases"][name], f"cases.{name}"
+        _keys(case, path, _CASE + (("starts",) if name == "morphing" else ()))
+        for key in _PER_POINT:
+            _length(case[key], f"{path}.{key}", n)
+        if name != "original":
+            _length(case["angles"], f"{path}.angles", n)
+            for k, angles in enumerate(case["angles"]):
+                _length(angles, f"{path}.angles.{k}", 3)
+    _length(results["cases"]["morphing"]["kkt"], "cases.morphing.kkt", n)
+    _length(results["cases"]["morphing"]["starts"], "cases.morphing.starts", n)
+    for k, start in enumerate(results["cases"]["morphing"]["starts"]):
+        _keys(start, f"cases.morphing.starts.{k}", _START)
+    _length(results["transitions"], "transitions", n + 1)
+    _keys(results["actuation"], "actuation", MECHANISMS)
+    for name in MECHANISMS:
+        _keys(results["actuation"][name], f"actuation.{name}",
+              _ACTUATION + (("skin_stiffness",) if "skin" in name else ()))
+        for key in MEASURES:
+            _length(results["actuation"][name][key], f"actuation.{name}.{key}", n + 1)
+    _keys(results["loads"], "loads", _LOADS)
+    for key in _LOADS:
+        _length(results["loads"][key], f"loads.{key}", n)
+    for name, points in results["shapes"].items():
+        for k, shape in points.items():
+            if not (k.isdigit() and int(k) < n):
+                raise ValueError(f"results: 'shapes.{name}.{k}' must be a flight point index below {n}")
+            _keys(shape, f"shapes.{name}.{k}", _SHAPE)
+    _keys(results["timing"], "timing", _TIMING)
+    return n
+
+
+def phase(point):
+    """The phase word of a mission point ('climb', 'cruise', 'descent', 'hold'), lower case."""
+    return str(point["phase"]).split()[0].lower()
+
+
+def relative(results):
+    """Flight drag energy E = sum_k w_k D_k per case (N m, from `cases.*.energy`) and E / E_original - 1."""
+    energy = {c: float(results["cases"][c]["energy"]) for c in CASES}
+    return energy, {c: energy[c] / energy["original"] - 1.0 for c in CASES}
+
+
+def active_points(results, case, bound=None):
+    """1-based flight points where the 2.5 g dive RBM of `case` is at least RBM_ACTIVE x its bound."""
+    rbm = results["cases"][case]["rbm"]
+    bound = bound or [results["rbm_allow"]] * len(rbm)
+    return [k + 1 for k, (m, b) in enumerate(zip(rbm, bound)) if m >= RBM_ACTIVE * b]
+
+
+def descent_shear_back(results, mechanism="shear_with_skin"):
+    """Share of `mechanism`'s non-regenerative energy spent shearing back (|shear| falls) during descent.
+
+    Transition j (0..n) runs from point j-1 (take-off straight for j = 0) to point j (landing straight for
+    j = n); it counts when it arrives at a descent point, or at landing from a descent point.
+    """
+    mission, angles = results["mission"], results["cases"]["morphing"]["angles"]
+    n = len(mission)
+    shear = [0.0] + [a[1] for a in angles] + [0.0]
+    energy = results["actuation"][mechanism]["energy"]
+    back = sum(energy[j] for j in range(n + 1)
+               if phase(mission[min(j, n - 1)]) == "descent" and abs(shear[j + 1]) < abs(shear[j]))
+    total = results["actuation"][mechanism]["total_energy"]
+    return back / total if total else None
+
+
+def write_atomic(path, data):
+    """Write `data` (str or bytes) to `path` through a temporary file in the same folder and os.replace."""
+    path = Path(path)
+    data = data.encode() if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    return path
+
+
+def _csv(path, header, rows):
+    """One CSV file: a header line, then the rows (floats written with repr precision)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(["" if v is None else v for v in row] for row in rows)
+    return write_atomic(path, buffer.getvalue())
+
+
+def _csv_files(results, directory):
+    """mission.csv, drag.csv, angles.csv (one row per point), actuation.csv (per transition), loads.csv."""
+    mission, cases, n = results["mission"], results["cases"], len(results["mission"])
+    points = [[k + 1, mission[k]["phase"]] for k in range(n)]
+    keys = _POINT[1:]
+    paths = [_csv(directory / "mission.csv", ["point", "phase", *keys, "trapezoid_weight"],
+                  [p + [mission[k][key] for key in keys] + [results["weights"][k]] for k, p in enumerate(points)])]
+    per_case = ("drag", "relative_drag", *_PER_POINT[1:])
+    header = ["point", "phase", *[f"{c}_{key}" for c in CASES for key in per_case]]
+    rows = []
+    for k, p in enumerate(points):
+        d0 = cases["original"]["drag"][k]
+        rows.append(p + [cases[c]["drag"][k] / d0 - 1.0 if key == "relative_drag" else cases[c][key][k]
+                         for c in CASES for key in per_case])
+    paths.append(_csv(directory / "drag.csv", header, rows))
+    header = ["point", "phase", *[f"{c}_{a}" for c in WINGLETS for a in ANGLES], "morphing_kkt",
+              *[f"start_{s}" for s in _START]]
+    starts = cases["morphing"]["starts"]
+    paths.append(_csv(directory / "angles.csv", header,
+                      [p + [a for c in WINGLETS for a in cases[c]["angles"][k]] + [cases["morphing"]["kkt"][k]]
+                       + [starts[k][s] for s in _START] for k, p in enumerate(points)]))
+    act = results["actuation"]
+    header = ["transition", *[f"{m}_{q}" for m in MECHANISMS for q in MEASURES]]
+    paths.append(_csv(directory / "actuation.csv", header,
+                      [[t, *[act[m][q][j] for m in MECHANISMS for q in MEASURES]]
+                       for j, t in enumerate(results["transitions"])]))
+    paths.append(_csv(directory / "loads.csv", ["point", "phase", *_LOADS],
+                      [p + [results["loads"][key][k] for key in _LOADS] for k, p in enumerate(points)]))
+    return paths
+
+
+# paper numbers (ATR42.md section 1, from paper section 9)
+PAPER_WING = {"span": 24.60, "area": 54.70, "aspect_ratio": 11.10, "root_chord": 2.57, "tip_chord": 1.45,
+              "winglet_length": 1.5}  # Table 3 and the winglet text of section 9
+PAPER_BOUNDS = {"fold": 90.0, "shear": 60.0, "twist": 57.0}  # Table 4, deg, symmetric
+PAPER_ENERGY = {"original": 4.96e9, "morphing": 4.53e9, "fixed_cruise": 4.62e9, "fixed_flight": 4.62e9}  # Table 5
+PAPER_RELATIVE = {"morphing": -0.035, "fixed_cruise": -0.016, "fixed_flight": -0.016}  # Table 5
+PAPER_ACTUATION = {"fold": 1387.0, "shear": 590.0, "twist": 134.0, "shear_with_skin": 4.28e6}  # Table 6, 9.4
+PAPER_SKIN_SHARE, PAPER_DESCENT_SHARE = 0.05, 0.44  # section 9.4
+PAPER_93 = ("Section 9.3 [paper]: morphing beats both fixed winglets; the two fixed ones barely differ; fixed "
+            "winglets: fold 45–60° down, shear 60° (to its bound), twist about 10–15° washout; the morphing "
+            "winglet folds down and washes out when heavy, extends toward 0° fold as weight falls, keeps the RBM "
+            "near its bound for much of the flight except in descent.")  # ATR42.md section 1, verbatim
+FOOTNOTE = ("¹ The paper's Table 5 does not add up: 4.53/4.96 is −8.7 %, not −3.5 %, and both printed "
+            "percentages imply an original of about 4.69e9 N m. Compare the relative changes and the ratio of "
+            "savings morphing/fixed (≈ 2.2), not the absolute energies.")
+DECISIONS = (  # ATR42.md section 4, as the study applies them
+    "RBM bound absolute: RBM_allow = 1.025 × the original wing's largest 2.5 g dive RBM over the flight = "
+    "{rbm_allow} N m (trimmed, lift = 2.5 × weight at the point's dive TAS and Mach); the per-point variant "
+    "(1.025 × the original's RBM at the same point) is reported as a sensitivity.",
+    "cl constraint on the 1 g analysis at the point's own speed; the 2.5 g dive values are reported too.",
+    "Fixed \"cruise\": objective at the first cruise point (point {cruise}), constraints at every point; fixed "
+    "\"flight\": objective Σ w_k D_k with the trapezoid weights, constraints at every point.",
+    "GCMMA as Svanberg publishes it (default asymptote and move settings), design variables scaled to [−1, 1]; "
+    "each morphing point started from the straight winglet, its predecessor's optimum and the fixed "
+    "\"flight\" optimum, the best kept; a failed solve at a trial point counts as infeasible (step shrunk).",
+    "Actuation energy per mechanism and transition in three measures (net work, the per-transition clip "
+    "max(work, 0), the non-regenerative ∫ max(M dθ, 0)); straight → point 1 at point 1's condition, k−1 → k "
+    "with the condition interpolated linearly, point {n} → straight at landing.",
+    "Skin stiffness of shear: moment k ψ with k = G t × 2 × winglet planform area = {k} N m/rad (two skins); "
+    "the paper's 4.28e6 N m fits k ≈ {k_paper} N m/rad, reported as a sensitivity, not adopted. No warping "
+    "restraint of twist.",
+    "Tip forces: the fold-hinge reaction on the winglet, in the lift direction and the wing's chordwise "
+    "direction.")
+FIGURES = {12: ("fig12_shapes.png", "wing and winglet at 1 g, a few points"), 13: ("fig13_mission.png", "mission"),
+           14: ("fig14_original_drag.png", "original wing's drag"),
+           15: ("fig15_relative_drag.png", "relative drag of the three winglets"),
+           16: ("fig16_rbm.png", "dive RBM against its bound"), 17: ("fig17_fold.png", "fold angle"),
+           18: ("fig18_shear.png", "shear angle"), 19: ("fig19_twist.png", "twist angle"),
+           20: ("fig20_fold_loads.png", "tip force in lift direction and fold moment"),
+           21: ("fig21_fold_energy.png", "fold energy per transition"),
+           22: ("fig22_shear_loads.png", "chordwise tip force and shear moment"),
+           23: ("fig23_shear_energy.png", "shear energy per transition"),
+           24: ("fig24_twist_moment.png", "twist moment"), 25: ("fig25_twist_energy.png", "twist energy per transition"),
+           26: ("fig26_shear_skin_energy.png", "shear energy with skin stiffness")}
+
+
+def num(x, digits=3):
+    """A number for a table: `digits` significant figures, 4.53e9 style outside [1e-3, 1e5); None -> '—'."""
+    if x is None or isinstance(x, int):
+        return "—" if x is None else str(x)
+    x = float(x)
+    if x == 0.0 or x != x or abs(x) == float("inf"):
+        return f"{x:g}"
+    if 1e-3 <= abs(x) < 1e5:
+        return f"{x:.{max(0, digits - 1 - int(math.floor(math.log10(abs(x)))))}f}"
+    mantissa, exponent = f"{x:.{digits - 1}e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def pct(fraction, decimals=1):
+    """A relative change as a signed percentage, e.g. -0.035 -> '-3.5 %'; None -> '—'."""
+    return "—" if fraction is None else f"{100.0 * fraction:+.{decimals}f} %"
+
+
+def _md(header, rows):
+    """A pasteable Markdown table."""
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
+            *["| " + " | ".join(str(v) for v in row) + " |" for row in rows]]
+
+
+def _ratio(saving, other):
+    """Ratio of two relative savings (negative fractions), None where the second saves nothing."""
+    return saving / other if other < 0 else None
+
+
+def _computed(results):
+    """Title, what was computed, the decisions."""
+    w, mission, n = results["wing"], results["mission"], len(results["mission"])
+    counts = {}
+    for point in mission:
+        counts[phase(point)] = counts.get(phase(point), 0) + 1
+    cruise = next((k + 1 for k, p in enumerate(mission) if phase(p) == "cruise"), None)
+    skin, paper = results["actuation"]["shear_with_skin"], results["actuation"]["shear_with_skin_paper"]
+    fill = {"rbm_allow": num(results["rbm_allow"]), "cruise": cruise, "n": n, "k": num(skin["skin_stiffness"]),
+            "k_paper": num(paper["skin_stiffness"])}
+    return [f"# ATR 42-300 morphing winglet (paper section 9){' — quick run' if results['quick'] else ''}", "",
+            "## What was computed", "",
+            f"- **Model**: half wing of {num(w['span'] / 2)} m, {w['elements']} beam elements, and one winglet "
+            f"element of {num(w['winglet_length'])} m ({num(w['winglet_area'])} m² planform) at the tip; "
+            "corotational beam with Weissinger aerodynamics (Prandtl–Glauert), lift, viscous and induced drag "
+            "and moment acting on the structure (paper section 5); planform, stiffness and polar of ATR42.md "
+            "section 2. The original wing is the same mesh without the winglet.",
+            f"- **Mission**: {n} flight points, {num(mission[-1]['distance'] / 1e3)} km along the air path ("
+            + ", ".join(f"{c} {p}" for p, c in counts.items()) + f"); mass {num(mission[0]['mass'])} → "
+            f"{num(mission[-1]['mass'])} kg (ATR42.md section 3).",
+            "- **Analyses** per point: trimmed at 1 g at the point's speed (drag, panel cl) and at 2.5 g at its "
+            "dive speed (root bending moment, RBM).",
+            f"- **Constraints**: every panel's 1 g cl within [−1, 1]; dive RBM ≤ RBM_allow = {num(results['rbm_allow'])}"
+            " N m. **Design variables**: fold, shear, twist of the winglet within Table 4.",
+            "- **Optimiser**: GCMMA with implicit-differentiation gradients, for three winglets: morphing (minimum "
+            f"drag at every point), fixed \"flight\" (minimum E), fixed \"cruise\" (minimum drag at point {cruise}).",
+            "- **Energy measures**: flight drag energy E = Σ_k w_k D_k (trapezoid weights along the distance "
+            "flown); actuation energy of the morphing winglet per mechanism and transition (straight at "
+            "take-off and landing, the three angles linear and simultaneous between points).", "",
+            "## Decisions", "", "From ATR42.md section 4:", "",
+            *[f"{i}. {d.format(**fill)}" for i, d in enumerate(DECISIONS, 1)], "",
+            "Taken by the study beyond ATR42.md:", "",
+            *([f"- {d}" for d in results["decisions"]] or ["- none recorded"])]
+
+
+def _headline(results, energy, rel):
+    """Whether morphing saves more flight drag energy than both fixed winglets, and by how much."""
+    best = min(("fixed_flight", "fixed_cruise"), key=energy.get)
+    beats = all(energy["morphing"] < energy[c] for c in ("fixed_flight", "fixed_cruise"))
+    ratio = _ratio(rel["morphing"], rel[best])
+    drag = {c: results["cases"][c]["drag"] for c in WINGLETS}
+    worse = [k + 1 for k, d in enumerate(drag["morphing"])
+             if d > min(drag["fixed_flight"][k], drag["fixed_cruise"][k]) * (1 + 1e-9)]
+    n = len(drag["morphing"])
+    return ["## Does the morphing winglet pay?", "",
+            f"**{'Yes' if beats else 'No'}.** Flight drag energy: morphing {num(energy['morphing'])} N m "
+            f"({pct(rel['morphing'])} against the original wing's {num(energy['original'])} N m), fixed \"flight\" "
+            f"{num(energy['fixed_flight'])} N m ({pct(rel['fixed_flight'])}), fixed \"cruise\" "
+            f"{num(energy['fixed_cruise'])} N m ({pct(rel['fixed_cruise'])}); paper −3.5 %, −1.6 %, −1.6 %. "
+            f"Against the better fixed winglet ({LABELS[best]}) morphing saves {num(energy[best] - energy['morphing'])}"
+            f" N m more, {100 * (rel[best] - rel['morphing']):.2f} percentage points of the original's energy; "
+            f"its saving is {num(ratio) if ratio is not None else 'undefined (the fixed winglet saves nothing)'}"
+            " times the fixed winglet's (paper: 3.5/1.6 ≈ 2.2).", "",
+            f"Point by point the morphing drag is at most both fixed winglets' drag at {n - len(worse)} of {n} "
+            f"points" + (f"; above it at points {', '.join(map(str, worse))}." if worse else ".")]
+
+
+def _tables(results, energy, rel):
+    """The paper's Tables 3-6 beside ours."""
+    w, cases, act = results["wing"], results["cases"], results["actuation"]
+    table3 = [("Wing span (m)", "span"), ("Wing area (m²)", "area"), ("Aspect ratio", "aspect_ratio"),
+              ("Root chord (m)", "root_chord"), ("Tip chord (m)", "tip_chord"), ("Winglet length (m)", "winglet_length"),
+              ("Winglet planform (m²)", "winglet_area"), ("Beam elements per side", "elements")]
+    angles = {c: list(zip(*cases[c]["angles"])) for c in WINGLETS}
+    table4 = [(a, num(-PAPER_BOUNDS[a]), num(PAPER_BOUNDS[a]), num(angles["fixed_flight"][i][0]),
+               num(angles["fixed_cruise"][i][0]), f"{num(min(angles['morphing'][i]))} … {num(max(angles['morphing'][i]))}")
+              for i, a in enumerate(ANGLES)]
+    table5 = [(LABELS[c] + ("¹" if c == "original" else ""), num(PAPER_ENERGY[c]), pct(PAPER_RELATIVE.get(c)),
+               pct(PAPER_ENERGY[c] / PAPER_ENERGY["original"] - 1) if c != "original" else "—", num(energy[c]),
+               pct(rel[c]) if c != "original" else "—") for c in ("original", "morphing", "fixed_cruise", "fixed_flight")]
+    ratios = ", ".join(f"{LABELS[c].lower()} {num(r) if (r := _ratio(rel['morphing'], rel[c])) else '—'}"
+                       for c in ("fixed_flight", "fixed_cruise"))
+    rows6 = [(m, m.replace("_", " ") + (f" (k = {num(act[m]['skin_stiffness'])} N m/rad"
+                                          + (", paper-fit sensitivity)" if m.endswith("paper") else ")")
+                                          if "skin" in m else ""))
+             for m in MECHANISMS]
+    table6 = [(label, num(PAPER_ACTUATION.get(m.replace("_paper", ""))), num(act[m]["total_work"]),
+               num(act[m]["total_clipped"]), num(act[m]["total_energy"])) for m, label in rows6]
+    best = min(("fixed_flight", "fixed_cruise"), key=energy.get)
+    gap = energy[best] - energy["morphing"]
+    share = {m: act[m]["total_energy"] / gap if gap > 0 else None for m in ("shear_with_skin", "shear_with_skin_paper")}
+    back = {m: descent_shear_back(results, m) for m in ("shear_with_skin", "shear_with_skin_paper")}
+    total = sum(act[m]["total_energy"] for m in ("fold", "shear", "twist"))
+    return ["## Table 3: wing data", "", *_md(("Quantity", "Paper", "Ours"),
+                                               [(q, num(PAPER_WING.get(k), 4), num(w[k], 4)) for q, k in table3]), "",
+            f"The paper's span and area give b²/S = {PAPER_WING['span'] ** 2 / PAPER_WING['area']:.2f}, not its 11.10.", "",
+            "## Table 4: design-variable bounds and the optima (deg)", "",
+            *_md(("Design variable", "Lower", "Upper", "Fixed flight", "Fixed cruise", "Morphing range"), table4), "",
+            "## Table 5: flight drag energy", "",
+            *_md(("Wing case", "Paper E (N m)", "Paper relative", "Paper E / E_orig − 1", "Ours E (N m)",
+                  "Ours relative"), table5), "", FOOTNOTE, "",
+            f"Ratio of savings morphing/fixed: ours against the {ratios}; paper 3.5/1.6 ≈ 2.2.", "",
+            "## Table 6: actuation energy of the morphing winglet (N m, summed over the transitions)", "",
+            *_md(("Mechanism", "Paper", "Net work", "Clipped per transition", "Non-regenerative"), table6), "",
+            "The paper gives one number per mechanism without naming the measure. Shear with skin stiffness "
+            f"(non-regenerative) is {pct(share['shear_with_skin'])[1:]} of the drag-energy gap between morphing and "
+            f"the better fixed winglet ({num(gap)} N m), {pct(share['shear_with_skin_paper'])[1:]} with the paper-fit k "
+            f"(paper: 5 %); {pct(back['shear_with_skin'])[1:]} of it ({pct(back['shear_with_skin_paper'])[1:]} "
+            "with the paper-fit k) is spent shearing back (|shear| falling) on transitions into descent points and "
+            f"landing (paper: 44 %). Fold + shear + twist without skin: {num(total)} N m, "
+            f"{pct(total / gap if gap > 0 else None, 4)[1:]} of that gap."]
+
+
+def _angles(results):
+    """The fixed winglets' angles and the morphing schedule beside the paper's section 9.3."""
+    cases, mission, n = results["cases"], results["mission"], len(results["mission"])
+    energy, rel = relative(results)
+    fixed = {c: cases[c]["angles"][0] for c in ("fixed_flight", "fixed_cruise")}
+    morph = cases["morphing"]["angles"]
+    heavy = max(range(n), key=lambda k: mission[k]["mass"])
+    light = min(range(n), key=lambda k: mission[k]["mass"])
+    active = set(active_points(results, "morphing"))
+    descent = [k + 1 for k in range(n) if phase(mission[k]) == "descent"]
+    other = [k + 1 for k in range(n) if k + 1 not in descent]
+    share = (len(active & set(other)) / len(other) if other else 0.0, len(active & set(descent)) / len(descent) if descent else 0.0)
+
+    def within(i, lo, hi):  # both fixed winglets' angle i within [lo, hi] deg, 0.5 deg slack
+        return all(lo - 0.5 <= a[i] <= hi + 0.5 for a in fixed.values())
+
+    def both(i):
+        return f"flight {num(fixed['fixed_flight'][i])}°, cruise {num(fixed['fixed_cruise'][i])}°"
+
+    yes = {True: "yes", False: "no"}
+    rows = [("morphing beats both fixed winglets", f"E {pct(rel['morphing'])} against {pct(rel['fixed_flight'])} "
+             f"and {pct(rel['fixed_cruise'])}", yes[energy["morphing"] < min(energy["fixed_flight"], energy["fixed_cruise"])]),
+            ("the two fixed ones barely differ", f"{abs(100 * (rel['fixed_flight'] - rel['fixed_cruise'])):.2f} points apart",
+             yes[abs(rel["fixed_flight"] - rel["fixed_cruise"]) < 0.005] + " (< 0.5 points)"),
+            ("fixed: fold 45–60° down (−60…−45° here, + = up)", both(0), yes[within(0, -60, -45)]),
+            ("fixed: shear 60°, to its bound (+60° here, + = sweep back)", both(1), yes[within(1, 60, 60)]),
+            ("fixed: twist about 10–15° washout (−15…−10° here)", both(2), yes[within(2, -15, -10)]),
+            ("morphing folds down and washes out when heavy", f"point {heavy + 1}: fold {num(morph[heavy][0])}°, "
+             f"twist {num(morph[heavy][2])}°", yes[morph[heavy][0] < 0 and morph[heavy][2] < 0]),
+            ("extends toward 0° fold as weight falls", f"heaviest point {heavy + 1} → lightest {light + 1}: fold "
+             f"{num(morph[heavy][0])}° → {num(morph[light][0])}°", yes[abs(morph[light][0]) < abs(morph[heavy][0])]),
+            ("keeps the RBM near its bound for much of the flight except in descent",
+             f"bound active at {share[0]:.0%} of the other points, {share[1]:.0%} of the descent points",
+             yes[share[0] >= 0.5 and share[1] < share[0]])]
+    return ["## Angles beside the paper's section 9.3", "", f"> {PAPER_93}", "",
+            "Signs here: fold + = up, shear + = sweep back, twist + = nose up (DESIGN.md).", "",
+            *_md(("Paper", "Ours", "Agrees"), rows)]
+
+
+def _rbm(results):
+    """Where the RBM bound is active (rbm >= RBM_ACTIVE rbm_allow), per case."""
+    lines = ["## Where the RBM bound is active", "",
+             f"Points with dive RBM ≥ {RBM_ACTIVE} × RBM_allow ({num(results['rbm_allow'])} N m):", ""]
+    for c in CASES:
+        points = active_points(results, c)
+        peak = max(results["cases"][c]["rbm"]) / results["rbm_allow"]
+        lines.append(f"- {LABELS[c]}: {', '.join(map(str, points)) or 'none'} (largest RBM/bound {peak:.3f})")
+    return lines
+
+
+def _per_point(results):
+    """Per-point tables: mission, drag, RBM, cl ranges, morphing angles with KKT residual and starts."""
+    mission, cases, n, allow = results["mission"], results["cases"], len(results["mission"]), results["rbm_allow"]
+    pts = [(k + 1, mission[k]["phase"]) for k in range(n)]
+    d0 = cases["original"]["drag"]
+
+    def cl(c, k, dive=""):
+        return f"{cases[c]['cl_min' + dive][k]:.2f} … {cases[c]['cl_max' + dive][k]:.2f}"
+
+    def rbm(c, k):
+        ratio = cases[c]["rbm"][k] / allow
+        return f"**{ratio:.3f}**" if ratio >= RBM_ACTIVE else f"{ratio:.3f}"
+
+    starts, kkt = cases["morphing"]["starts"], cases["morphing"]["kkt"]
+    return ["## Per flight point", "", "### Mission", "",
+            *_md(("#", "Phase", "h (m)", "EAS (m/s)", "TAS (m/s)", "Mach", "Mass (kg)", "V_D EAS (m/s)",
+                  "V_D TAS (m/s)", "M_D", "Distance (km)", "Weight w_k (km)"),
+                 [(*p, num(m["altitude"], 4), num(m["eas"]), num(m["tas"]), num(m["mach"]), num(m["mass"], 5),
+                   num(m["dive_eas"]), num(m["dive_tas"]), num(m["dive_mach"]), num(m["distance"] / 1e3),
+                   num(results["weights"][k] / 1e3)) for k, (p, m) in enumerate(zip(pts, mission))]), "",
+            "### 1 g drag (N) and its change against the original wing", "",
+            *_md(("#", "Phase", "Original", *[q + c.replace("_", " ") for c in WINGLETS for q in ("", "Δ ")]),
+                 [(*p, num(d0[k], 4), *[v for c in WINGLETS for v in (num(cases[c]["drag"][k], 4),
+                                                                    pct(cases[c]["drag"][k] / d0[k] - 1))])
+                  for k, p in enumerate(pts)]), "",
+            f"### Dive RBM / RBM_allow ({num(allow)} N m; bold: active, ≥ {RBM_ACTIVE})", "",
+            *_md(("#", "Phase", "Original RBM (N m)", *[LABELS[c] for c in CASES]),
+                 [(*p, num(cases["original"]["rbm"][k], 4), *[rbm(c, k) for c in CASES]) for k, p in enumerate(pts)]),
+            "", "### Panel cl range, 1 g (2.5 g dive)", "",
+            *_md(("#", "Phase", *[LABELS[c] for c in CASES]),
+                 [(*p, *[f"{cl(c, k)} ({cl(c, k, '_dive')})" for c in CASES]) for k, p in enumerate(pts)]), "",
+            "### Morphing winglet: angles (deg), KKT residual, and the drag (N) from each start", "",
+            *_md(("#", "Phase", "Fold", "Shear", "Twist", "KKT", "Start straight", "Start previous",
+                  "Start fixed flight", "Chosen"),
+                 [(*p, *[num(a) for a in cases["morphing"]["angles"][k]], num(kkt[k], 2),
+                   *[num(starts[k][s], 5) for s in _START[:3]], starts[k]["chosen"]) for k, p in enumerate(pts)]), "",
+            f"Fixed winglets' KKT residual: flight {num(cases['fixed_flight']['kkt'], 2)}, "
+            f"cruise {num(cases['fixed_cruise']['kkt'], 2)}; a start that failed shows —."]
+
+
+def _sensitivity(results):
+    """The per-point RBM bound variant: each winglet's dive RBM against 1.025 x the original's at that point."""
+    cases, per = results["cases"], results["rbm_allow_per_point"]
+    over = {c: [k + 1 for k, m in enumerate(cases[c]["rbm"]) if m > per[k] * (1 + 1e-9)] for c in WINGLETS}
+    return ["## Sensitivity: the per-point RBM bound", "",
+            "The variant bounds each point's dive RBM by 1.025 × the original wing's RBM at that point; the "
+            "optima above, found with the absolute bound, are checked against it (RBM / per-point bound; > 1 "
+            "would violate it).", "",
+            *_md(("#", "Phase", "Original RBM (N m)", "Per-point bound (N m)", *[LABELS[c] for c in WINGLETS]),
+                 [(k + 1, m["phase"], num(cases["original"]["rbm"][k], 4), num(per[k], 4),
+                   *[f"{cases[c]['rbm'][k] / per[k]:.3f}" for c in WINGLETS]) for k, m in enumerate(results["mission"])]),
+            "", *[f"- {LABELS[c]}: above the per-point bound at "
+                  f"{'points ' + ', '.join(map(str, over[c])) if over[c] else 'no point'}" for c in WINGLETS]]
+
+
+def _closing(results):
+    """The study's discussion verbatim, the figures, the timing."""
+    t = results["timing"]
+    return ["## Discussion", "", *[p for paragraph in results["discussion"] for p in (paragraph, "")],
+            "## Figures", "", *[f"- Fig. {i}: [{caption}](figures/{name})" for i, (name, caption) in FIGURES.items()],
+            "", "## Timing", "",
+            f"Total {num(t['total_s'])} s ({num(t['total_s'] / 60)} min), of which compilation {num(t['compile_s'])} s;"
+            f" {t['machine']}{' (--quick)' if results['quick'] else ''}."]
+
+
+def write_report(results, directory):
+    """Write report.md and the CSV files of a `morphjax winglet` run into `directory`; return their paths.
+
+    `results` follows notes/winglet_results_schema.md (checked first by `check_results`). Energies in N m,
+    drag in N, moments in N m, angles in deg. The figures are written separately (`winglet_plots`).
+    """
+    check_results(results)
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    energy, rel = relative(results)
+    sections = [_computed(results), _headline(results, energy, rel), _tables(results, energy, rel),
+                _angles(results), _rbm(results), _per_point(results), _sensitivity(results), _closing(results)]
+    report = "\n\n".join("\n".join(lines) for lines in sections) + "\n"
+    return [write_atomic(directory / "report.md", report), *_csv_files(results, directory)]
+
+
+__all__ = ["CASES", "LABELS", "ResultsKeyError", "check_results", "num", "pct", "write_atomic", "write_report"]
