@@ -94,7 +94,9 @@ def _fig12(results):
             for axis in (ax.xaxis, ax.zaxis):
                 axis.set_major_locator(MaxNLocator(4))
             ax.set_title(f"point {k + 1} ({m['phase']}, {m['mass']:.0f} kg){', tip' if col else ''}", fontsize=9)
-    if points:
+    if not points:
+        fig.text(0.5, 0.5, "no shapes in results", ha="center")
+    else:
         fig.legend(*fig.axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=4, fontsize=8)
     fig.suptitle("Fig. 12: wing with winglet, deformed at 1 g (beam line and nodes, panel outline)", fontsize=10)
     return fig
@@ -140,9 +142,11 @@ def _fig14(results):
     """Fig. 14: the original wing's 1 g drag, with its induced and viscous parts."""
     def draw(ax):
         x = np.arange(1, len(results["mission"]) + 1)
-        for key, label, ls in (("induced_drag", "induced", ":"), ("viscous_drag", "viscous", "--")):
-            ax.plot(x, results["cases"]["original"][key], color="0.3", ls=ls, lw=1, label=label)
-    return _lines(results, "Fig. 14: drag of the original wing at 1 g", "drag (N)", "drag", ("original",), draw=draw)
+        parts = (("drag", "total", "-"), ("induced_drag", "induced", ":"), ("viscous_drag", "viscous", "--"))
+        for key, label, ls in parts:
+            ax.plot(x, results["cases"]["original"][key], color="0.2", ls=ls, marker="x" if key == "drag" else None,
+                    lw=1.6 if key == "drag" else 1.0, label=label)
+    return _lines(results, "Fig. 14: drag of the original wing at 1 g", "drag (N)", draw=draw)
 
 
 def _fig15(results):

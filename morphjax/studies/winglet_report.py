@@ -238,7 +238,8 @@ FIGURES = {12: ("fig12_shapes.png", "wing and winglet at 1 g, a few points"), 13
            21: ("fig21_fold_energy.png", "fold energy per transition"),
            22: ("fig22_shear_loads.png", "chordwise tip force and shear moment"),
            23: ("fig23_shear_energy.png", "shear energy per transition"),
-           24: ("fig24_twist_moment.png", "twist moment"), 25: ("fig25_twist_energy.png", "twist energy per transition"),
+           24: ("fig24_twist_moment.png", "twist moment"),
+           25: ("fig25_twist_energy.png", "twist energy per transition"),
            26: ("fig26_shear_skin_energy.png", "shear energy with skin stiffness")}
 
 
@@ -293,8 +294,8 @@ def _computed(results):
             f"{num(mission[-1]['mass'])} kg (ATR42.md section 3).",
             "- **Analyses** per point: trimmed at 1 g at the point's speed (drag, panel cl) and at 2.5 g at its "
             "dive speed (root bending moment, RBM).",
-            f"- **Constraints**: every panel's 1 g cl within [−1, 1]; dive RBM ≤ RBM_allow = {num(results['rbm_allow'])}"
-            " N m. **Design variables**: fold, shear, twist of the winglet within Table 4.",
+            "- **Constraints**: every panel's 1 g cl within [−1, 1]; dive RBM ≤ RBM_allow = "
+            f"{num(results['rbm_allow'])} N m. **Design variables**: fold, shear, twist of the winglet within Table 4.",
             "- **Optimiser**: GCMMA with implicit-differentiation gradients, for three winglets: morphing (minimum "
             f"drag at every point), fixed \"flight\" (minimum E), fixed \"cruise\" (minimum drag at point {cruise}).",
             "- **Energy measures**: flight drag energy E = Σ_k w_k D_k (trapezoid weights along the distance "
@@ -329,53 +330,68 @@ def _headline(results, energy, rel):
 
 
 def _tables(results, energy, rel):
-    """The paper's Tables 3-6 beside ours."""
-    w, cases, act = results["wing"], results["cases"], results["actuation"]
+    """The paper's Tables 3-5 beside ours."""
+    w, cases = results["wing"], results["cases"]
     table3 = [("Wing span (m)", "span"), ("Wing area (m²)", "area"), ("Aspect ratio", "aspect_ratio"),
-              ("Root chord (m)", "root_chord"), ("Tip chord (m)", "tip_chord"), ("Winglet length (m)", "winglet_length"),
-              ("Winglet planform (m²)", "winglet_area"), ("Beam elements per side", "elements")]
-    angles = {c: list(zip(*cases[c]["angles"])) for c in WINGLETS}
-    table4 = [(a, num(-PAPER_BOUNDS[a]), num(PAPER_BOUNDS[a]), num(angles["fixed_flight"][i][0]),
-               num(angles["fixed_cruise"][i][0]), f"{num(min(angles['morphing'][i]))} … {num(max(angles['morphing'][i]))}")
-              for i, a in enumerate(ANGLES)]
-    table5 = [(LABELS[c] + ("¹" if c == "original" else ""), num(PAPER_ENERGY[c]), pct(PAPER_RELATIVE.get(c)),
-               pct(PAPER_ENERGY[c] / PAPER_ENERGY["original"] - 1) if c != "original" else "—", num(energy[c]),
-               pct(rel[c]) if c != "original" else "—") for c in ("original", "morphing", "fixed_cruise", "fixed_flight")]
-    ratios = ", ".join(f"{LABELS[c].lower()} {num(r) if (r := _ratio(rel['morphing'], rel[c])) else '—'}"
-                       for c in ("fixed_flight", "fixed_cruise"))
-    rows6 = [(m, m.replace("_", " ") + (f" (k = {num(act[m]['skin_stiffness'])} N m/rad"
-                                          + (", paper-fit sensitivity)" if m.endswith("paper") else ")")
-                                          if "skin" in m else ""))
-             for m in MECHANISMS]
-    table6 = [(label, num(PAPER_ACTUATION.get(m.replace("_paper", ""))), num(act[m]["total_work"]),
-               num(act[m]["total_clipped"]), num(act[m]["total_energy"])) for m, label in rows6]
-    best = min(("fixed_flight", "fixed_cruise"), key=energy.get)
-    gap = energy[best] - energy["morphing"]
-    share = {m: act[m]["total_energy"] / gap if gap > 0 else None for m in ("shear_with_skin", "shear_with_skin_paper")}
-    back = {m: descent_shear_back(results, m) for m in ("shear_with_skin", "shear_with_skin_paper")}
-    total = sum(act[m]["total_energy"] for m in ("fold", "shear", "twist"))
-    return ["## Table 3: wing data", "", *_md(("Quantity", "Paper", "Ours"),
-                                               [(q, num(PAPER_WING.get(k), 4), num(w[k], 4)) for q, k in table3]), "",
-            f"The paper's span and area give b²/S = {PAPER_WING['span'] ** 2 / PAPER_WING['area']:.2f}, not its 11.10.", "",
+              ("Root chord (m)", "root_chord"), ("Tip chord (m)", "tip_chord"),
+              ("Winglet length (m)", "winglet_length"), ("Winglet planform (m²)", "winglet_area"),
+              ("Beam elements per side", "elements")]
+    table4 = []
+    for i, a in enumerate(ANGLES):
+        morph = [angles[i] for angles in cases["morphing"]["angles"]]
+        table4.append((a, num(-PAPER_BOUNDS[a]), num(PAPER_BOUNDS[a]), num(cases["fixed_flight"]["angles"][0][i]),
+                       num(cases["fixed_cruise"]["angles"][0][i]), f"{num(min(morph))} … {num(max(morph))}"))
+    table5 = [(LABELS["original"] + "¹", num(PAPER_ENERGY["original"]), "—", "—", num(energy["original"]), "—")]
+    for c in ("morphing", "fixed_cruise", "fixed_flight"):
+        table5.append((LABELS[c], num(PAPER_ENERGY[c]), pct(PAPER_RELATIVE[c]),
+                       pct(PAPER_ENERGY[c] / PAPER_ENERGY["original"] - 1), num(energy[c]), pct(rel[c])))
+    ratios = [f"{LABELS[c].lower()} {num(_ratio(rel['morphing'], rel[c]))}" for c in ("fixed_flight", "fixed_cruise")]
+    return ["## Table 3: wing data", "",
+            *_md(("Quantity", "Paper", "Ours"), [(q, num(PAPER_WING.get(k), 4), num(w[k], 4)) for q, k in table3]),
+            "", f"The paper's span and area give b²/S = {PAPER_WING['span'] ** 2 / PAPER_WING['area']:.2f}, "
+            "not its 11.10.", "",
             "## Table 4: design-variable bounds and the optima (deg)", "",
             *_md(("Design variable", "Lower", "Upper", "Fixed flight", "Fixed cruise", "Morphing range"), table4), "",
             "## Table 5: flight drag energy", "",
             *_md(("Wing case", "Paper E (N m)", "Paper relative", "Paper E / E_orig − 1", "Ours E (N m)",
                   "Ours relative"), table5), "", FOOTNOTE, "",
-            f"Ratio of savings morphing/fixed: ours against the {ratios}; paper 3.5/1.6 ≈ 2.2.", "",
-            "## Table 6: actuation energy of the morphing winglet (N m, summed over the transitions)", "",
-            *_md(("Mechanism", "Paper", "Net work", "Clipped per transition", "Non-regenerative"), table6), "",
-            "The paper gives one number per mechanism without naming the measure. Shear with skin stiffness "
-            f"(non-regenerative) is {pct(share['shear_with_skin'])[1:]} of the drag-energy gap between morphing and "
-            f"the better fixed winglet ({num(gap)} N m), {pct(share['shear_with_skin_paper'])[1:]} with the paper-fit k "
-            f"(paper: 5 %); {pct(back['shear_with_skin'])[1:]} of it ({pct(back['shear_with_skin_paper'])[1:]} "
-            "with the paper-fit k) is spent shearing back (|shear| falling) on transitions into descent points and "
-            f"landing (paper: 44 %). Fold + shear + twist without skin: {num(total)} N m, "
-            f"{pct(total / gap if gap > 0 else None, 4)[1:]} of that gap."]
+            f"Ratio of savings morphing/fixed: ours against the {' and the '.join(ratios)}; paper 3.5/1.6 ≈ 2.2."]
+
+
+def _share(fraction):
+    """A share as an unsigned percentage, e.g. 0.44 -> '44.0 %'; None -> '—'."""
+    return "—" if fraction is None else f"{100.0 * fraction:.3g} %"
+
+
+def _table6(results, energy):
+    """The paper's Table 6 beside our three measures, the skin-stiffness shares of section 9.4."""
+    act, skins = results["actuation"], ("shear_with_skin", "shear_with_skin_paper")
+    rows = []
+    for m in MECHANISMS:
+        label = m.replace("_", " ")
+        if m in skins:
+            label = f"shear with skin, k = {num(act[m]['skin_stiffness'])} N m/rad" + (
+                " (paper-fit, sensitivity)" if m.endswith("paper") else "")
+        rows.append((label, num(PAPER_ACTUATION.get(m.replace("_paper", ""))), num(act[m]["total_work"]),
+                     num(act[m]["total_clipped"]), num(act[m]["total_energy"])))
+    best = min(("fixed_flight", "fixed_cruise"), key=energy.get)
+    gap = energy[best] - energy["morphing"]
+    share = {m: act[m]["total_energy"] / gap if gap > 0 else None for m in skins}
+    back = {m: descent_shear_back(results, m) for m in skins}
+    total = sum(act[m]["total_energy"] for m in ("fold", "shear", "twist"))
+    return ["## Table 6: actuation energy of the morphing winglet (N m, summed over the transitions)", "",
+            *_md(("Mechanism", "Paper", "Net work", "Clipped per transition", "Non-regenerative"), rows), "",
+            "The paper gives one number per mechanism without naming its measure. The non-regenerative shear "
+            f"energy with skin stiffness is {_share(share[skins[0]])} of the drag-energy gap between morphing and "
+            f"the better fixed winglet ({num(gap)} N m), {_share(share[skins[1]])} with the paper-fit k (paper: 5 %). "
+            f"Of it, {_share(back[skins[0]])} ({_share(back[skins[1]])} with the paper-fit k) is spent shearing back "
+            "(|shear| falling) on the transitions into descent points and to landing from one (paper: 44 %). "
+            f"Fold + shear + twist without skin need {num(total)} N m, {_share(total / gap if gap > 0 else None)} "
+            "of that gap."]
 
 
 def _angles(results):
-    """The fixed winglets' angles and the morphing schedule beside the paper's section 9.3."""
+    """The fixed winglets' angles and the morphing schedule beside the paper's section 9.3, checked one by one."""
     cases, mission, n = results["cases"], results["mission"], len(results["mission"])
     energy, rel = relative(results)
     fixed = {c: cases[c]["angles"][0] for c in ("fixed_flight", "fixed_cruise")}
@@ -383,31 +399,34 @@ def _angles(results):
     heavy = max(range(n), key=lambda k: mission[k]["mass"])
     light = min(range(n), key=lambda k: mission[k]["mass"])
     active = set(active_points(results, "morphing"))
-    descent = [k + 1 for k in range(n) if phase(mission[k]) == "descent"]
-    other = [k + 1 for k in range(n) if k + 1 not in descent]
-    share = (len(active & set(other)) / len(other) if other else 0.0, len(active & set(descent)) / len(descent) if descent else 0.0)
-
-    def within(i, lo, hi):  # both fixed winglets' angle i within [lo, hi] deg, 0.5 deg slack
-        return all(lo - 0.5 <= a[i] <= hi + 0.5 for a in fixed.values())
-
-    def both(i):
-        return f"flight {num(fixed['fixed_flight'][i])}°, cruise {num(fixed['fixed_cruise'][i])}°"
-
+    descent = {k + 1 for k in range(n) if phase(mission[k]) == "descent"}
+    other = set(range(1, n + 1)) - descent
+    share_other = len(active & other) / len(other) if other else 0.0
+    share_descent = len(active & descent) / len(descent) if descent else 0.0
     yes = {True: "yes", False: "no"}
-    rows = [("morphing beats both fixed winglets", f"E {pct(rel['morphing'])} against {pct(rel['fixed_flight'])} "
-             f"and {pct(rel['fixed_cruise'])}", yes[energy["morphing"] < min(energy["fixed_flight"], energy["fixed_cruise"])]),
-            ("the two fixed ones barely differ", f"{abs(100 * (rel['fixed_flight'] - rel['fixed_cruise'])):.2f} points apart",
-             yes[abs(rel["fixed_flight"] - rel["fixed_cruise"]) < 0.005] + " (< 0.5 points)"),
-            ("fixed: fold 45–60° down (−60…−45° here, + = up)", both(0), yes[within(0, -60, -45)]),
-            ("fixed: shear 60°, to its bound (+60° here, + = sweep back)", both(1), yes[within(1, 60, 60)]),
-            ("fixed: twist about 10–15° washout (−15…−10° here)", both(2), yes[within(2, -15, -10)]),
-            ("morphing folds down and washes out when heavy", f"point {heavy + 1}: fold {num(morph[heavy][0])}°, "
-             f"twist {num(morph[heavy][2])}°", yes[morph[heavy][0] < 0 and morph[heavy][2] < 0]),
-            ("extends toward 0° fold as weight falls", f"heaviest point {heavy + 1} → lightest {light + 1}: fold "
-             f"{num(morph[heavy][0])}° → {num(morph[light][0])}°", yes[abs(morph[light][0]) < abs(morph[heavy][0])]),
+
+    def fixed_row(statement, i, lo, hi):  # both fixed winglets' angle i within [lo, hi] deg, 0.5 deg slack
+        ours = f"flight {num(fixed['fixed_flight'][i])}°, cruise {num(fixed['fixed_cruise'][i])}°"
+        return statement, ours, yes[all(lo - 0.5 <= a[i] <= hi + 0.5 for a in fixed.values())]
+
+    gap = abs(rel["fixed_flight"] - rel["fixed_cruise"])
+    rows = [("morphing beats both fixed winglets",
+             f"E {pct(rel['morphing'])} against {pct(rel['fixed_flight'])} and {pct(rel['fixed_cruise'])}",
+             yes[energy["morphing"] < min(energy["fixed_flight"], energy["fixed_cruise"])]),
+            ("the two fixed ones barely differ", f"{100 * gap:.2f} points apart", yes[gap < 0.005] + " (< 0.5 points)"),
+            fixed_row("fixed: fold 45–60° down (−60…−45° here)", 0, -60.0, -45.0),
+            fixed_row("fixed: shear 60°, to its bound (+60° here)", 1, 60.0, 60.0),
+            fixed_row("fixed: twist about 10–15° washout (−15…−10° here)", 2, -15.0, -10.0),
+            ("morphing folds down and washes out when heavy",
+             f"point {heavy + 1}: fold {num(morph[heavy][0])}°, twist {num(morph[heavy][2])}°",
+             yes[morph[heavy][0] < 0 and morph[heavy][2] < 0]),
+            ("extends toward 0° fold as weight falls",
+             f"heaviest point {heavy + 1} → lightest {light + 1}: "
+             f"fold {num(morph[heavy][0])}° → {num(morph[light][0])}°",
+             yes[abs(morph[light][0]) < abs(morph[heavy][0])]),
             ("keeps the RBM near its bound for much of the flight except in descent",
-             f"bound active at {share[0]:.0%} of the other points, {share[1]:.0%} of the descent points",
-             yes[share[0] >= 0.5 and share[1] < share[0]])]
+             f"bound active at {share_other:.0%} of the other points, {share_descent:.0%} of the descent points",
+             yes[share_other >= 0.5 and share_descent < share_other])]
     return ["## Angles beside the paper's section 9.3", "", f"> {PAPER_93}", "",
             "Signs here: fold + = up, shear + = sweep back, twist + = nose up (DESIGN.md).", "",
             *_md(("Paper", "Ours", "Agrees"), rows)]
@@ -474,7 +493,8 @@ def _sensitivity(results):
             "would violate it).", "",
             *_md(("#", "Phase", "Original RBM (N m)", "Per-point bound (N m)", *[LABELS[c] for c in WINGLETS]),
                  [(k + 1, m["phase"], num(cases["original"]["rbm"][k], 4), num(per[k], 4),
-                   *[f"{cases[c]['rbm'][k] / per[k]:.3f}" for c in WINGLETS]) for k, m in enumerate(results["mission"])]),
+                   *[f"{cases[c]['rbm'][k] / per[k]:.3f}" for c in WINGLETS])
+                  for k, m in enumerate(results["mission"])]),
             "", *[f"- {LABELS[c]}: above the per-point bound at "
                   f"{'points ' + ', '.join(map(str, over[c])) if over[c] else 'no point'}" for c in WINGLETS]]
 
@@ -500,7 +520,8 @@ def write_report(results, directory):
     directory.mkdir(parents=True, exist_ok=True)
     energy, rel = relative(results)
     sections = [_computed(results), _headline(results, energy, rel), _tables(results, energy, rel),
-                _angles(results), _rbm(results), _per_point(results), _sensitivity(results), _closing(results)]
+                _table6(results, energy), _angles(results), _rbm(results), _per_point(results), _sensitivity(results),
+                _closing(results)]
     report = "\n\n".join("\n".join(lines) for lines in sections) + "\n"
     return [write_atomic(directory / "report.md", report), *_csv_files(results, directory)]
 
