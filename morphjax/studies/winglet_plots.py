@@ -193,7 +193,7 @@ def _angle(results, i):
 
 def _loads(results, number, panels):
     """Figs. 20, 22, 24: morphing-winglet tip forces and actuation moments per point, stacked panels."""
-    fig, axes = _figure(len(panels), 1, (7.0, 3.0 * len(panels)))
+    fig, axes = _figure(len(panels), 1, (7.0, 1.2 + 2.8 * len(panels)))
     x = np.arange(1, len(results["mission"]) + 1)
     for ax, (key, title, ylabel) in zip(axes[:, 0], panels):
         ax.plot(x, results["loads"][key], label=LABELS["morphing"], **STYLE["morphing"])
