@@ -1,7 +1,8 @@
-"""The `morphjax` command: solve a case file, run the validation cases."""
+"""The `morphjax` command: solve a case file, run the validation cases, run the ATR 42 winglet study."""
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -82,6 +83,36 @@ def validate_command(args):
     return 1 if failed else 0
 
 
+def winglet_command(args):
+    from morphjax.studies.winglet import run
+    from morphjax.studies.winglet_plots import write_figures
+    from morphjax.studies.winglet_report import write_report
+
+    results = run(args.output, quick=args.quick, resume=args.resume)
+    write_report(results, args.output)
+    write_figures(results, args.output)
+    cases = results["cases"]
+    print("\n".join([f"ATR 42-300 winglet study{' (quick)' if args.quick else ''}: flight drag energy"] + [
+        f"  {name:13s} {c['energy']:.4g} N m ({100 * c['relative_energy']:+.2f} % against the original wing)"
+        for name, c in cases.items()] + [f"report, figures, CSV and results.json in {args.output}/"]))
+    return 0
+
+
+def compilation_cache():
+    """Keep JAX's persistent compilation cache for this process (the command's own choice; the library never
+    sets it): in $MORPHJAX_CACHE, default $XDG_CACHE_HOME/morphjax/jax (~/.cache/morphjax/jax);
+    MORPHJAX_CACHE=off turns it off. A repeated run of the same mesh then skips its compilations."""
+    path = os.environ.get("MORPHJAX_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "morphjax", "jax")
+    if path.lower() in ("off", "0", "none", "false"):
+        return None
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return path
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="morphjax", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -96,11 +127,17 @@ def main(argv=None):
     p = sub.add_parser("validate", help="run the reference cases, print the comparison, write plots")
     p.add_argument("-o", "--output", default="validation", help="output folder (default: validation)")
     p.set_defaults(func=validate_command)
+    p = sub.add_parser("winglet", help="the ATR 42-300 morphing-winglet study (paper section 9)")
+    p.add_argument("-o", "--output", default="winglet", help="output folder (default: winglet)")
+    p.add_argument("--quick", action="store_true", help="5 flight points and a coarse mesh (for tests)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
+    p.set_defaults(func=winglet_command)
     argv = list(sys.argv[1:] if argv is None else argv)
     outputs = argv[argv.index("--") + 1:] if "--" in argv else []
     args = parser.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
     if outputs:
         args.outputs = outputs
+    compilation_cache()
     return args.func(args)
 
 

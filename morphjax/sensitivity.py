@@ -102,7 +102,8 @@ def case_function(source, inputs, outputs, with_status=False):
     settings and whether the case is trimmed are those of the case; the inputs' values may change freely.
 
     Outputs of a solve that does not converge are NaN; with_status=True, f returns (y, solver.Status) so
-    that a sweep can say why. `f.x0` holds the case's own input values, `f.inputs` and `f.outputs` the paths.
+    that a sweep can say why. `f.x0` holds the case's own input values, `f.inputs` and `f.outputs` the paths,
+    `f.shapes` the shapes of the whole result tree (`jax.eval_shape`: every output path there is).
     """
     case = load_case(source)
     inputs, outputs = list(inputs), list(outputs)
@@ -154,7 +155,7 @@ def case_function(source, inputs, outputs, with_status=False):
         return (y, status) if with_status else y
 
     f = jax.jit(f)
-    f.x0, f.inputs, f.outputs = x0, inputs, outputs
+    f.x0, f.inputs, f.outputs, f.shapes = x0, inputs, outputs, shapes
     return f
 
 

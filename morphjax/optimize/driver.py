@@ -130,6 +130,12 @@ _accept = jax.jit(mma.accept)
 _init_state = jax.jit(mma.init_state)
 
 
+def _shrink(rho0, rho):
+    """Curvature terms raised tenfold after a trial point where fun failed (non-finite values): the next
+    subproblem's step is shorter, toward the last accepted iterate, where fun was finite."""
+    return 10.0 * rho0, 10.0 * rho
+
+
 def _options(options, move):
     opts = options if options is not None else MMAOptions()
     if move is not None:
@@ -237,10 +243,13 @@ def _minimize_host(fun, x0, lower, upper, gcmma, args, tol, maxiter, f_scale, g_
         trial = _solve(state, low, upp, rho0, rho, xmin, xmax, opts)
         v, _ = evaluate(trial.sol.x)
         inner = 0
-        while gcmma and v.finite and inner < opts.max_inner:
-            ok, rho0, rho = _check(state, trial, v.f, v.g, xmin, xmax, opts)
-            if bool(ok):
-                break
+        while (gcmma or not v.finite) and inner < opts.max_inner:
+            if v.finite:
+                ok, rho0, rho = _check(state, trial, v.f, v.g, xmin, xmax, opts)
+                if bool(ok):
+                    break
+            else:  # fun failed at the trial point (e.g. a solve that did not converge): a shorter step
+                rho0, rho = _shrink(rho0, rho)
             trial = _solve(state, low, upp, rho0, rho, xmin, xmax, opts)
             v, _ = evaluate(trial.sol.x)
             inner += 1
@@ -338,6 +347,9 @@ def minimize_jax(
         else:
             done = jnp.asarray(True)
             retry_params = params
+        # a failed trial point (non-finite fun): retry with a shorter step, as the host loop does
+        retry_params = jax.tree.map(lambda a, b: jnp.where(v.finite, a, b), retry_params,
+                                    (params[0], params[1], *_shrink(params[2], params[3])))
         new = mma.accept(state, trial, v.f, v.g, v.df, v.dg, inner + 1, xmin, xmax)
         take = done & v.finite
         pick = lambda a, b: jax.tree.map(lambda u, w: jnp.where(take, u, w), a, b)  # noqa: E731
@@ -346,7 +358,7 @@ def minimize_jax(
         hist = pick(put(hist, new.k, new, inner), hist)
         params = pick(mma.prepare(new, xmin, xmax, opts, gcmma), retry_params)
         status = jnp.where(
-            ~v.finite,
+            ~v.finite & (inner >= opts.max_inner),
             NONFINITE,
             jnp.where(
                 take & (new.kkt <= tol), SUCCESS, jnp.where(take & (new.k >= maxiter), MAXITER, RUNNING)

@@ -33,7 +33,7 @@ _START = ("straight", "previous", "fixed_flight", "chosen")
 _ACTUATION = (*MEASURES, "total_work", "total_clipped", "total_energy")
 _LOADS = ("fold_moment", "shear_moment", "twist_moment", "tip_force_lift", "tip_force_chord")
 _SHAPE = ("beam", "leading_edge", "trailing_edge")
-_TIMING = ("total_s", "compile_s", "machine")
+_TIMING = ("total_s", "pieces", "machine")
 
 
 class ResultsKeyError(KeyError):
@@ -505,8 +505,10 @@ def _closing(results):
     return ["## Discussion", "", *[p for paragraph in results["discussion"] for p in (paragraph, "")],
             "## Figures", "", *[f"- Fig. {i}: [{caption}](figures/{name})" for i, (name, caption) in FIGURES.items()],
             "", "## Timing", "",
-            f"Total {num(t['total_s'])} s ({num(t['total_s'] / 60)} min), of which compilation {num(t['compile_s'])} s;"
-            f" {t['machine']}{' (--quick)' if results['quick'] else ''}."]
+            f"Total {num(t['total_s'])} s ({num(t['total_s'] / 60)} min), compilation included"
+            f"{' (resumed: the pieces done before are not counted)' if t.get('resumed') else ''};"
+            f" {t['machine']}{' (--quick)' if results['quick'] else ''}.", "",
+            *_md(["piece", "time (s)"], [[name, num(v)] for name, v in t["pieces"].items()])]
 
 
 def write_report(results, directory):

@@ -1,0 +1,341 @@
+"""The ATR 42-300 morphing-winglet study of paper section 9: `run(directory, quick, resume)`.
+
+Pieces, in order, each checkpointed when done (`directory/checkpoint.json`, so that `resume` continues an
+interrupted run and ends with the same results):
+1. `original`: the wing without winglet at every flight point, 1 g (drag, cl) and 2.5 g at dive speed (RBM);
+   RBM_allow = 1.025 x its largest dive RBM over the flight (ATR42.md decision 1).
+2. `fixed_flight`: one winglet (fold, shear, twist) minimising the flight drag energy sum_k w_k D_k (trapezoid
+   weights over the air path), feasible at every point: |cl| <= 1 on every panel at 1 g, RBM <= RBM_allow
+   at dive. `fixed_cruise`: the same constraints, minimum drag at the first cruise point (decision 3).
+3. `morphing.k`: at every point k the winglet of minimum 1 g drag, feasible there; started from the
+   straight winglet, from point k-1's optimum and from the fixed "flight" optimum; the best feasible kept.
+4. `evaluation`: every case at every point (drag split, cl range at 1 g and at dive, RBM, alpha).
+5. `actuation`: the morphing schedule's energy (paper section 9.4): straight at take-off and landing, the
+   three angles changing linearly and together between points, the flight condition interpolated; per
+   mechanism and transition the net work, max(work, 0) and the non-regenerative energy; shear with the skin
+   stiffness of decision 6 (and the paper-fitting value as a sensitivity); actuation moments and the hinge
+   reaction on the winglet (tip forces) at every point.
+6. `shapes`: the deformed wings at three points, for the 3-D figure.
+Optimiser: GCMMA as Svanberg publishes it (`design.SVANBERG`), design scaled to [-1, 1] (decision 4).
+"""
+
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from morphjax import aero, api, design
+from morphjax.case import load_case
+from morphjax.equilibrium import solve_aeroelastic
+from morphjax.model import build_model
+from morphjax.sensitivity import case_function
+from morphjax.studies import atr42
+
+VARIABLES = tuple(design.Variable(f"{kind}.0.angle", *atr42.BOUNDS[kind]) for kind in ("fold", "shear", "twist"))
+FLIGHT = ("flight.speed", "flight.density", "flight.mach", "flight.weight", "flight.load_factor")
+REPORT = ("aero.induced_drag", "aero.viscous_drag", "aero.CL", "alpha")
+STRAIGHT = (0.0, 0.0, 0.0)
+TOL, MAXITER = 1e-5, 60  # KKT residual of the scaled problem; outer iterations per optimisation
+FEASIBLE = 1e-6  # largest scaled constraint violation counted as feasible
+SHAPE_POINTS = 3  # the first, the first cruise and the last point
+
+
+def _write_json(path, data):
+    """Write JSON atomically: a temporary file in the same folder, then a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=1)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class Checkpoint:
+    """The completed pieces of a run, kept in a JSON file and rewritten atomically after each piece."""
+
+    def __init__(self, path, quick, resume):
+        self.path, self.quick = Path(path), quick
+        self.pieces = {}
+        if resume and self.path.exists():
+            data = json.loads(self.path.read_text())
+            if data.get("quick") == quick:
+                self.pieces = data["pieces"]
+
+    def get(self, name, compute):
+        """The piece `name`: from the checkpoint, or computed now and saved."""
+        if name not in self.pieces:
+            self.pieces[name] = compute()
+            _write_json(self.path, {"quick": self.quick, "pieces": self.pieces})
+        return self.pieces[name]
+
+
+def _analyses(points, quick, angles, objective_weights, rbm_allow):
+    """(1 g analysis with |cl| <= 1, dive analysis with RBM <= RBM_allow) for each point index."""
+    cl = design.Bound("aero.panels.cl", -atr42.CL_LIMIT, atr42.CL_LIMIT)
+    rbm = design.Bound("root.bending_moment", None, rbm_allow, rbm_allow)
+    out = []
+    for k, w in zip(points, objective_weights):
+        out += [design.Analysis(atr42.case(k, angles, quick=quick), w, (cl,)),
+                design.Analysis(atr42.case(k, angles, dive=True, quick=quick), 0.0, (rbm,))]
+    return out
+
+
+def _problem(points, quick, weights, rbm_allow):
+    return design.DesignProblem(VARIABLES, _analyses(points, quick, STRAIGHT, weights, rbm_allow), "aero.drag",
+                                parameters=FLIGHT, report=REPORT)
+
+
+def _summary(res):
+    """A design optimum as JSON numbers."""
+    return {"angles": [float(a) for a in res.x], "objective": res.fun, "max_violation": res.max_violation,
+            "kkt": res.kkt, "success": res.success, "message": res.message, "nit": res.nit, "nfev": res.nfev}
+
+
+def _better(a, b):
+    """Whether optimum a beats b: feasible first, then the lower objective (else the smaller violation)."""
+    fa, fb = a["max_violation"] <= FEASIBLE, b["max_violation"] <= FEASIBLE
+    if fa != fb:
+        return fa
+    return a["objective"] < b["objective"] if fa else a["max_violation"] < b["max_violation"]
+
+
+def _vector(outputs, path):
+    """The entries path.0, path.1, ... of a `DesignProblem.outputs` row, as a list."""
+    keys = sorted((int(k.rsplit(".", 1)[1]), k) for k in outputs if k.rsplit(".", 1)[0] == path)
+    return [outputs[k] for _, k in keys]
+
+
+def _point_values(rows):
+    """Per-point numbers of a case from its (1 g, dive) output rows."""
+    one_g, dive = rows[0::2], rows[1::2]
+    cl = [_vector(r, "aero.panels.cl") for r in one_g]
+    cl_dive = [_vector(r, "aero.panels.cl") for r in dive]
+    return {"drag": [r["aero.drag"] for r in one_g], "rbm": [r["root.bending_moment"] for r in dive],
+            "cl_min": [min(c) for c in cl], "cl_max": [max(c) for c in cl],
+            "cl_min_dive": [min(c) for c in cl_dive], "cl_max_dive": [max(c) for c in cl_dive],
+            "induced_drag": [r["aero.induced_drag"] for r in one_g], "viscous_drag": [r["aero.viscous_drag"] for r in one_g],
+            "alpha": [r["alpha"] for r in one_g], "converged": all(r["converged"] for r in rows)}
+
+
+def original_wing(points, quick):
+    """The wing without winglet at every point: 1 g and dive analyses in one vmapped solve."""
+    cases = [atr42.case(k, winglet=False, dive=d, quick=quick) for k in points for d in (False, True)]
+    n_el = build_model(load_case(cases[0])).topology.n_elements
+    outputs = ["aero.drag", "root.bending_moment", *REPORT] + [f"aero.panels.cl.{i}" for i in range(n_el)]
+    f = case_function(cases[0], FLIGHT, outputs, with_status=True)
+    P = np.array([[f_case["flight"][p.split(".")[1]] for p in FLIGHT] for f_case in cases])
+    Y, status = jax.jit(jax.vmap(f))(jnp.asarray(P))
+    rows = [dict(zip(outputs, map(float, y))) | {"converged": bool(c)} for y, c in zip(Y, status.converged)]
+    return _point_values(rows)
+
+
+def mission_table(quick):
+    """The mission of ATR42.md section 3 with TAS and Mach (ISA) and the trapezoid weights."""
+    rows = []
+    for p in atr42.mission(quick):
+        tas, mach = atr42.true_airspeed(p.eas, p.altitude)
+        dive_tas, dive_mach = atr42.true_airspeed(p.dive_eas, p.altitude)
+        rows.append({"phase": p.phase, "altitude": p.altitude, "eas": p.eas, "tas": tas, "mach": mach,
+                     "mass": p.mass, "weight": p.mass * atr42.G0, "dive_eas": p.dive_eas, "dive_tas": dive_tas,
+                     "dive_mach": dive_mach, "distance": p.distance})
+    return rows
+
+
+def _first_cruise(quick):
+    return atr42.QUICK_POINTS.index(atr42.FIRST_CRUISE) if quick else atr42.FIRST_CRUISE
+
+
+def _solve_state(case):
+    """The converged aeroelastic state of a case (for the shapes)."""
+    c = load_case(case)
+    model = build_model(c)
+    topology, config, params = api.aeroelastic_problem(c, model)
+    sol = solve_aeroelastic(topology, config, params, api.solver_options(c))
+    x_end, c_end = aero.geometry.element_ends(sol.state.x, sol.state.R, params.surface)
+    axis = params.surface.axis[..., None]
+    flat = lambda a: np.asarray(a).reshape(-1, 3).tolist()  # noqa: E731  element ends, root to tip
+    return {"beam": flat(x_end), "leading_edge": flat(x_end - axis * c_end),
+            "trailing_edge": flat(x_end + (1 - axis) * c_end)}
+
+
+def _loads(points, quick, schedule):
+    """Actuation moments (N m) and the hinge reaction on the winglet (tip forces, N: in the lift direction
+    and along the wing chord, body x; ATR42.md decision 7) of the morphing schedule at 1 g."""
+    out = {k: [] for k in ("fold_moment", "shear_moment", "twist_moment", "tip_force_lift", "tip_force_chord")}
+    for k, angles in zip(points, schedule):
+        r = api.solve_case(atr42.case(k, angles, quick=quick))
+        m = r["morphing"]
+        force = np.asarray(m["fold"][0]["reaction"][:3])
+        a = np.radians(r["alpha"])
+        out["fold_moment"].append(m["fold"][0]["moment"])
+        out["shear_moment"].append(m["shear"][0]["moment"])
+        out["twist_moment"].append(m["twist"][0]["moment"])
+        out["tip_force_lift"].append(float(force @ np.array([-np.sin(a), 0.0, np.cos(a)])))
+        out["tip_force_chord"].append(float(force[0]))
+    return out
+
+
+def _transitions(points, quick, schedule, skin):
+    """(start case, end case) of every transition: take-off (straight -> point 1 at point 1's condition),
+    k-1 -> k, and landing (point n -> straight at point n's condition)."""
+    def at(k, angles):
+        return atr42.case(k, angles, quick=quick, skin_stiffness=skin)
+
+    pairs = [(at(points[0], STRAIGHT), at(points[0], schedule[0]))]
+    pairs += [(at(points[i - 1], schedule[i - 1]), at(points[i], schedule[i])) for i in range(1, len(points))]
+    return pairs + [(at(points[-1], schedule[-1]), at(points[-1], STRAIGHT))]
+
+
+def actuation(points, quick, schedule, skin=0.0, kinds=("fold", "shear", "twist")):
+    """Work, max(work, 0) and non-regenerative energy (J) per transition and their totals, per mechanism."""
+    per = {kind: {"work": [], "clipped": [], "energy": []} for kind in kinds}
+    for start, end in _transitions(points, quick, schedule, skin):
+        path = api.actuation_energy(end, start=start)
+        for kind in kinds:
+            w, e = path[kind][0]["work"], path[kind][0]["energy"]
+            per[kind]["work"].append(w)
+            per[kind]["clipped"].append(max(w, 0.0))
+            per[kind]["energy"].append(e)
+    for v in per.values():
+        v |= {f"total_{m}": float(sum(v[m])) for m in ("work", "clipped", "energy")}
+    return per
+
+
+def _machine():
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}"
+
+
+def run(directory="winglet", quick=False, resume=False, progress=True):
+    """Run the study into `directory` (results.json, report.md, CSV files, figures/); returns the results."""
+    t_start = time.perf_counter()
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    check = Checkpoint(out / "checkpoint.json", quick, resume)
+    n = len(atr42.mission(quick))
+    points = list(range(n))
+    table = mission_table(quick)
+    weights = atr42.trapezoid_weights([p["distance"] for p in table])
+    bar = tqdm(total=n + 6, desc="winglet study", disable=not progress)
+
+    pieces = {}
+
+    def step(name, compute):
+        bar.set_postfix_str(name)
+        t0 = time.perf_counter()
+        value = check.get(name, compute)
+        pieces[name] = time.perf_counter() - t0
+        bar.update(1)
+        return value
+
+    original = step("original wing", lambda: original_wing(points, quick))
+    rbm_allow = (1 + atr42.RBM_INCREASE) * max(original["rbm"])
+    cruise = _first_cruise(quick)
+    fixed = {}
+    for name, w in (("fixed_flight", weights), ("fixed_cruise", np.eye(n)[cruise])):
+        fixed[name] = step(name, lambda w=w: _summary(_problem(points, quick, w, rbm_allow).solve(STRAIGHT, tol=TOL,
+                                                                                                    maxiter=MAXITER)))
+    morphing = []
+    for k in points:
+        def optimise(k=k):
+            problem = _problem([k], quick, [1.0], rbm_allow)
+            starts = {"straight": STRAIGHT, "fixed_flight": fixed["fixed_flight"]["angles"]}
+            if k > 0:
+                starts["previous"] = morphing[k - 1]["angles"]
+            found = {name: _summary(problem.solve(x0, tol=TOL, maxiter=MAXITER)) for name, x0 in starts.items()}
+            best = min(found, key=lambda s: (found[s]["max_violation"] > FEASIBLE,
+                                             found[s]["objective"] if found[s]["max_violation"] <= FEASIBLE
+                                             else found[s]["max_violation"]))
+            tried = {s: found[s]["objective"] if s in found else None for s in ("straight", "previous", "fixed_flight")}
+            return found[best] | {"starts": tried | {"chosen": best}}
+        morphing.append(step(f"morphing point {k + 1}", optimise))
+    schedule = [m["angles"] for m in morphing]
+
+    def evaluate():
+        evaluation = {}
+        for name, angles in (("fixed_flight", [fixed["fixed_flight"]["angles"]] * n),
+                             ("fixed_cruise", [fixed["fixed_cruise"]["angles"]] * n), ("morphing", schedule)):
+            rows = []
+            problem = _problem(points, quick, np.zeros(n), rbm_allow)
+            for k, a in zip(points, angles):
+                rows += problem.outputs(np.asarray(a), P=problem.P[2 * k:2 * k + 2])
+            evaluation[name] = _point_values(rows)
+        return evaluation
+    evaluation = step("evaluation", evaluate)
+
+    def energies():
+        k_skin, k_paper = atr42.skin_stiffness(), atr42.skin_stiffness(paper=True)
+        result = actuation(points, quick, schedule)
+        result["shear_with_skin"] = actuation(points, quick, schedule, k_skin, ("shear",))["shear"] | {
+            "skin_stiffness": k_skin}
+        result["shear_with_skin_paper"] = actuation(points, quick, schedule, k_paper, ("shear",))["shear"] | {
+            "skin_stiffness": k_paper}
+        return {"actuation": result, "loads": _loads(points, quick, schedule)}
+    energy = step("actuation energy", energies)
+
+    def shapes():
+        shown = sorted({0, cruise, n - 1})[:SHAPE_POINTS]
+        out = {"original": {str(k): _solve_state(atr42.case(k, winglet=False, quick=quick)) for k in shown}}
+        for name, angles in (("morphing", schedule), ("fixed_flight", [fixed["fixed_flight"]["angles"]] * n),
+                             ("fixed_cruise", [fixed["fixed_cruise"]["angles"]] * n)):
+            out[name] = {str(k): _solve_state(atr42.case(k, angles[k], quick=quick)) for k in shown}
+        return out
+    shape = step("shapes", shapes)
+    bar.close()
+
+    cases = {"original": original | {"angles": None, "kkt": None},
+             "morphing": evaluation["morphing"] | {"angles": schedule, "kkt": [m["kkt"] for m in morphing],
+                                                   "starts": [m["starts"] for m in morphing]}}
+    for name in ("fixed_flight", "fixed_cruise"):
+        cases[name] = evaluation[name] | {"angles": [fixed[name]["angles"]] * n, "kkt": fixed[name]["kkt"]}
+    for c in cases.values():
+        c["energy"] = float(weights @ np.asarray(c["drag"]))
+    for c in cases.values():
+        c["relative_energy"] = c["energy"] / cases["original"]["energy"] - 1.0
+    results = {
+        "quick": quick, "wing": wing_table(quick), "mission": table, "weights": weights.tolist(),
+        "rbm_allow": rbm_allow,
+        "rbm_allow_per_point": [(1 + atr42.RBM_INCREASE) * r for r in original["rbm"]],
+        "cases": cases, "transitions": transition_labels(n), **energy, "shapes": shape,
+        "decisions": decisions(), "discussion": [],
+        "timing": {"total_s": time.perf_counter() - t_start, "pieces": pieces, "machine": _machine(),
+                   "resumed": bool(resume)},
+    }
+    _write_json(out / "results.json", results)
+    return results
+
+
+def transition_labels(n):
+    return ["take-off -> 1"] + [f"{k} -> {k + 1}" for k in range(1, n)] + [f"{n} -> landing"]
+
+
+def wing_table(quick):
+    """Our model's Table 3 numbers."""
+    span, area = 2 * atr42.HALF_SPAN, atr42.wing_area()
+    inboard, outboard = atr42.QUICK_ELEMENTS if quick else atr42.ELEMENTS
+    return {"span": span, "area": area, "aspect_ratio": span**2 / area, "root_chord": atr42.ROOT_CHORD,
+            "tip_chord": atr42.TIP_CHORD, "winglet_length": atr42.WINGLET_LENGTH,
+            "winglet_area": atr42.winglet_area(), "elements": inboard + outboard}
+
+
+def decisions():
+    """Choices of this study beyond ATR42.md, for the report."""
+    return [
+        "Each wing element is its own case segment: chord exact, stiffness log-linear between the ATR42.md "
+        "stations at the nodes and linear within an element.",
+        "Trimmed solves (lift = load factor x weight) at 1 g and at 2.5 g dive speed, both with the panel "
+        "induced drag acting on the structure (paper section 5).",
+        f"GCMMA stops at a KKT residual of {TOL:g} of the scaled problem (objective divided by its starting "
+        f"value, RBM constraint divided by RBM_allow) or after {MAXITER} outer iterations; a point counts as "
+        f"feasible when no scaled constraint exceeds {FEASIBLE:g}.",
+        "Fixed winglets start from the straight winglet only; each morphing point from the straight winglet, "
+        "from its predecessor's optimum and from the fixed 'flight' optimum, the best feasible kept.",
+        "Actuation paths: 8 Gauss points per transition (the case's [solver] energy_points).",
+    ]
