@@ -223,7 +223,7 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
     points = list(range(n))
     table = mission_table(quick)
     weights = atr42.trapezoid_weights([p["distance"] for p in table])
-    bar = tqdm(total=n + 6, desc="winglet study", disable=not progress)
+    bar = tqdm(total=n + 7, desc="winglet study", disable=not progress)
 
     pieces = {}
 
@@ -280,6 +280,16 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
         return {"actuation": result, "loads": _loads(points, quick, schedule)}
     energy = step("actuation energy", energies)
 
+    def mirrored():  # the fixed "flight" winglet with the opposite fold: how much the fold's sign matters
+        fold, shear, twist = fixed["fixed_flight"]["angles"]
+        problem = _problem(points, quick, weights, rbm_allow)
+        rows = problem.outputs(np.array([-fold, shear, twist]))
+        values = _point_values(rows)
+        return {"angles": [-fold, shear, twist], "energy": float(weights @ np.asarray(values["drag"])),
+                "rbm_ratio": max(values["rbm"]) / rbm_allow, "cl_min": min(values["cl_min"]),
+                "cl_max": max(values["cl_max"])}
+    mirror = step("mirrored fold", mirrored)
+
     def shapes():
         shown = sorted({0, cruise, n - 1})[:SHAPE_POINTS]
         out = {"original": {str(k): _solve_state(atr42.case(k, winglet=False, quick=quick)) for k in shown}}
@@ -304,12 +314,53 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
         "rbm_allow": rbm_allow,
         "rbm_allow_per_point": [(1 + atr42.RBM_INCREASE) * r for r in original["rbm"]],
         "cases": cases, "transitions": transition_labels(n), **energy, "shapes": shape,
-        "decisions": decisions(), "discussion": [],
+        "decisions": decisions(), "mirrored_fold": mirror,
         "timing": {"total_s": time.perf_counter() - t_start, "pieces": pieces, "machine": _machine(),
                    "resumed": bool(resume)},
     }
+    results["discussion"] = discussion(results)
     _write_json(out / "results.json", results)
     return results
+
+
+def discussion(results):
+    """Paragraphs on where the study's numbers differ from the paper's, from the results."""
+    cases, act = results["cases"], results["actuation"]
+    rel = {k: 100 * c["relative_energy"] for k, c in cases.items()}
+    fixed = min(("fixed_flight", "fixed_cruise"), key=lambda k: cases[k]["energy"])
+    mirror = results["mirrored_fold"]
+    f_fold = cases["fixed_flight"]["angles"][0][0]
+    tip_z = results["shapes"]["original"]["0"]["beam"][-1][2]
+    delta = 100 * (mirror["energy"] / cases["fixed_flight"]["energy"] - 1)
+    out = [
+        f"**Savings.** The morphing winglet saves {-rel['morphing']:.2f} % of the original wing's flight drag "
+        f"energy and the better fixed winglet {-rel[fixed]:.2f} % (paper: 3.5 % and 1.6 %): a ratio of "
+        f"{rel['morphing'] / rel[fixed]:.2f} against the paper's 2.2. Our original wing, stiffness, polar and "
+        "mission are the estimates of ATR42.md (the paper prints neither its stiffness nor its Fig. 13 data), "
+        "so absolute drags and energies differ from the paper's; its Table 5 does not add up either (footnote).",
+        f"**Fold direction.** The fixed 'flight' winglet folds {f_fold:+.1f} deg (paper: 45-60 deg down). With the "
+        f"fold reversed ({-f_fold:+.1f} deg, shear and twist kept) the flight drag energy changes by "
+        f"{delta:+.3f} % and the largest dive RBM is "
+        f"{mirror['rbm_ratio']:.4f} of the bound: " + (
+            f"in this model the fold's sign matters little for a winglet of one element on a wing whose tip rises "
+            f"{tip_z:.2f} m at 1 g (point 1), and which sign wins is decided by small terms (the bent wing's "
+            "dihedral, the winglet's induced drag acting on the structure)." if abs(delta) < 0.5 else
+            "the fold's sign matters in this model; the paper's downward fold is not what our estimated wing "
+            "prefers."),
+        f"**Twist.** The winglets wash out by {-cases['fixed_flight']['angles'][0][2]:.1f} deg (fixed 'flight') "
+        f"and {-cases['fixed_cruise']['angles'][0][2]:.1f} deg (fixed 'cruise') (paper: about 10-15 deg): the "
+        "washout moves lift inboard to meet the RBM bound, and the bound binds "
+        "at the heaviest points; how much washout it takes depends on the estimated outboard torsion and "
+        "bending stiffness (ATR42.md section 2).",
+        f"**Actuation energy.** Without skin stiffness the morphing schedule's non-regenerative energy is "
+        f"{act['fold']['total_energy']:.3g} N m (fold), {act['shear']['total_energy']:.3g} N m (shear) and "
+        f"{act['twist']['total_energy']:.3g} N m (twist) (paper's Table 6: 1,387, 590 and 134 N m, its measure "
+        "not named); with the 1 mm, 1 GPa skin the shear needs "
+        f"{act['shear_with_skin']['total_energy']:.3g} N m (paper: 4.28e6 N m with a restraint that fits "
+        "k = 4.35e6 N m/rad; ours is 3.26e6 N m/rad, ATR42.md decision 6). The morphing angles of our schedule "
+        "differ from the paper's, and the energies scale with the angle changes between points.",
+    ]
+    return out
 
 
 def transition_labels(n):
