@@ -16,6 +16,7 @@ from morphjax.morphing import (MechanismAngles, actuation_moments, beam_with, fo
                                path_integrals)
 from morphjax.rotations import log_so3
 from morphjax.structure.assembly import element_stiffness
+from morphjax.validity import mach_warning, result_warnings
 
 
 def solver_options(case):
@@ -47,9 +48,8 @@ def check_flight(flight):
     mach = float(flight.mach)
     if mach >= 1.0:
         raise CaseError(f"flight: Mach {mach:.3f} (speed / ISA speed of sound) is not subsonic")
-    if mach > aero.weissinger.MACH_WARN:
-        warnings.warn(f"flight.mach = {mach:.3f} > {aero.weissinger.MACH_WARN}: Prandtl-Glauert loses "
-                      "accuracy (no transonic effects)", stacklevel=3)
+    if mach_warning(mach):
+        warnings.warn(mach_warning(mach), stacklevel=3)
 
 
 def aero_surface(case, model):
@@ -213,12 +213,18 @@ def actuation_energy(source, start=None, points=None):
     return {kind: [{"work": float(w), "energy": float(e)} for w, e in zip(*path[kind])] for kind in path}
 
 
-def morphing_result(case, model, state):
+def morphing_result(case, model, state, notes):
     """The `morphing` part of the result: moment of every mechanism at the prescribed angle (N m), its work
     and actuator energy from the unmorphed state at the case's flight condition (J); for folds also the
-    hinge reaction on the outboard part (force N, moment N m)."""
+    hinge reaction on the outboard part (force N, moment N m). If a solve along the path fails, work and
+    energy are None and the reason is appended to `notes` (the result's warnings)."""
     moments, reaction = python(mechanism_moments(model, model.beam, state, case_angles(case)))
-    path = actuation_energy(case)
+    try:
+        path = actuation_energy(case)
+    except solver.ConvergenceError as exc:
+        notes.append(f"morphing: no work or energy ({exc})")
+        path = {kind: [{"work": None, "energy": None}] * len(ms) for kind, ms in
+                (("fold", case.fold), ("shear", case.shear), ("twist", case.twist))}
     out = {}
     for i, (kind, entries) in enumerate((("fold", case.fold), ("shear", case.shear), ("twist", case.twist))):
         out[kind] = [{"angle": m.angle, "moment": moments[i][k], **path[kind][k]} for k, m in enumerate(entries)]
@@ -261,12 +267,12 @@ def solve_case(source, raise_on_failure=True):
     solve, problem = _solver_of(case, model)
     sol = solve(model.beam)
     result = {"title": case.title, **status_result(sol.status),
-              **python(structure_result(model, sol.state, sol.reaction))}
+              **python(structure_result(model, sol.state, sol.reaction)), "warnings": result_warnings(case, model, sol)}
     if problem is not None:
         result |= {"alpha": float(np.degrees(sol.state.alpha)), "trimmed": problem[1].trim,
                    "max_alpha": case.solver.max_alpha, "aero": python(aero_result(sol.aero))}
     if morphing(case) and result["converged"]:
-        result["morphing"] = morphing_result(case, model, sol.state)
+        result["morphing"] = morphing_result(case, model, sol.state, result["warnings"])
     if raise_on_failure and not result["converged"]:
         raise solver.ConvergenceError(failure_message(result), result)
     return result

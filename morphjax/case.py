@@ -1,13 +1,16 @@
 """The case file (TOML) schema, DESIGN.md section 4: typed, validated once, errors name the key path."""
 
 import json
+import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
 import jax.numpy as jnp
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, ValidationError, field_validator,
+                      model_validator)
 
 from morphjax.structure.section import NAMES as STIFFNESS_NAMES, check_spd
 
@@ -16,9 +19,24 @@ class CaseError(ValueError):
     """An invalid case: the message starts with the offending key path (e.g. ``segment.0.EA``)."""
 
 
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-Positive = Annotated[float, Field(gt=0.0)]
-Distribution = Union[float, Annotated[list[float], Field(min_length=2, max_length=2)]]  # value or [root, tip]
+MAX_ELEMENTS = 1000  # beam elements in a case (the tangent is dense: 6 (n + 1) unknowns, O(n^3) per step)
+MAX_STEPS = 10_000  # [solver] steps
+MAX_ITERATIONS = 1000  # [solver] max_iterations
+
+
+def _number(v):
+    """Refuse strings and booleans where a number is expected (pydantic would read "1e9" or true as one)."""
+    if isinstance(v, (str, bool)):
+        raise ValueError(f"must be a number, not {type(v).__name__} {v!r}")
+    return v
+
+
+Real = Annotated[float, BeforeValidator(_number)]  # every real number of the schema
+Int = Annotated[int, BeforeValidator(_number)]
+Bool = StrictBool  # true or false, not 1 or "yes"
+Vec3 = Annotated[list[Real], Field(min_length=3, max_length=3)]
+Positive = Annotated[Real, Field(gt=0.0)]
+Distribution = Union[Real, Annotated[list[Real], Field(min_length=2, max_length=2)]]  # value or [root, tip]
 
 
 class _Strict(BaseModel):
@@ -37,8 +55,8 @@ class Segment(_Strict):
 
     start: Optional[Vec3] = None
     end: Optional[Vec3] = None
-    points: Optional[Annotated[list[Vec3], Field(min_length=2)]] = None
-    elements: Optional[Annotated[int, Field(ge=1)]] = None
+    points: Optional[Annotated[list[Vec3], Field(min_length=2, max_length=MAX_ELEMENTS + 1)]] = None
+    elements: Optional[Annotated[Int, Field(ge=1, le=MAX_ELEMENTS)]] = None
     chord: Distribution = 1.0
     axis: Distribution = 0.5
     twist: Distribution = 0.0
@@ -49,7 +67,7 @@ class Segment(_Strict):
     GJ: Optional[Distribution] = None
     EI_flap: Optional[Distribution] = None
     EI_edge: Optional[Distribution] = None
-    C: Optional[Annotated[list[Vec3 | list[float]], Field(min_length=6, max_length=6)]] = None
+    C: Optional[Annotated[list[Vec3 | list[Real]], Field(min_length=6, max_length=6)]] = None
 
     @field_validator("chord", "EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")
     @classmethod
@@ -89,19 +107,19 @@ class Segment(_Strict):
 class Load(_Strict):
     """A concentrated load on a beam node (body frame); follower loads turn with the node."""
 
-    node: int
+    node: Int
     force: Vec3 = [0.0, 0.0, 0.0]
     moment: Vec3 = [0.0, 0.0, 0.0]
-    follower: bool = False
+    follower: Bool = False
 
 
 class Flight(_Strict):
     speed: Positive
     density: Optional[Positive] = None
-    altitude: Optional[Annotated[float, Field(ge=0.0, le=32000.0)]] = None  # m, ISA range
-    mach: Optional[Annotated[float, Field(ge=0.0)]] = None
-    alpha: float = 0.0
-    weight: Annotated[float, Field(ge=0.0)] = 0.0
+    altitude: Optional[Annotated[Real, Field(ge=0.0, le=32000.0)]] = None  # m, ISA range
+    mach: Optional[Annotated[Real, Field(ge=0.0)]] = None
+    alpha: Real = 0.0
+    weight: Annotated[Real, Field(ge=0.0)] = 0.0
     load_factor: Positive = 1.0
 
     @field_validator("mach")
@@ -121,14 +139,14 @@ class Flight(_Strict):
 
 
 class Aero(_Strict):
-    symmetric: bool = True
-    viscous: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.0, 0.0]
+    symmetric: Bool = True
+    viscous: Annotated[list[Real], Field(min_length=2, max_length=2)] = [0.0, 0.0]
     wake_length: Optional[Positive] = None
     reference_area: Optional[Positive] = None
 
 
 class _Mechanism(_Strict):
-    angle: float
+    angle: Real
 
     @field_validator("angle")
     @classmethod
@@ -139,12 +157,12 @@ class _Mechanism(_Strict):
 
 
 class Fold(_Mechanism):
-    node: int
+    node: Int
 
 
 class _SegmentMechanism(_Mechanism):
-    segment: Optional[int] = None
-    elements: Optional[Annotated[list[int], Field(min_length=2, max_length=2)]] = None
+    segment: Optional[Int] = None
+    elements: Optional[Annotated[list[Int], Field(min_length=2, max_length=2)]] = None
 
     @model_validator(mode="after")
     def _one_target(self):
@@ -154,11 +172,11 @@ class _SegmentMechanism(_Mechanism):
 
 
 class Shear(_SegmentMechanism):
-    skin_stiffness: Annotated[float, Field(ge=0.0)] = 0.0
+    skin_stiffness: Annotated[Real, Field(ge=0.0)] = 0.0
 
 
 class Twist(_SegmentMechanism):
-    warping_stiffness: Annotated[float, Field(ge=0.0)] = 0.0
+    warping_stiffness: Annotated[Real, Field(ge=0.0)] = 0.0
 
 
 class Solver(_Strict):
@@ -176,7 +194,7 @@ class Case(_Strict):
     """A whole case file."""
 
     title: str = ""
-    rigid: bool = False  # true: the structure does not deform (aerodynamics of the undeformed wing)
+    rigid: Bool = False  # true: the structure does not deform (aerodynamics of the undeformed wing)
     segment: Annotated[list[Segment], Field(min_length=1)]
     load: list[Load] = []
     flight: Optional[Flight] = None
@@ -196,13 +214,17 @@ class Case(_Strict):
                                  "(or a full 6x6 C, or rigid = true)")
         if self.rigid and (self.fold or self.shear or self.twist):
             raise ValueError("rigid: morphing mechanisms need a deformable structure (rigid = false)")
+        for key, limit in (("steps", MAX_STEPS), ("max_iterations", MAX_ITERATIONS)):
+            if getattr(self.solver, key) > limit:
+                raise ValueError(f"solver.{key}: at most {limit}, got {getattr(self.solver, key)}")
         return self
 
 
 def _format_error(err: ValidationError) -> str:
     lines = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"])
+        loc = ".".join(p if isinstance(p, str) and re.fullmatch(r"[A-Za-z0-9_-]+", p) else
+                       json.dumps(p, ensure_ascii=False) if isinstance(p, str) else str(p) for p in e["loc"])
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
@@ -217,12 +239,11 @@ def load_case(source) -> Case:
     if isinstance(source, Case):
         return source
     if isinstance(source, (str, Path)):
-        try:
-            data = tomllib.loads(Path(source).read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise CaseError(f"{source}: not valid TOML ({exc})") from None
-    else:
+        data = _read_toml(Path(source))
+    elif isinstance(source, dict):
         data = source
+    else:
+        raise CaseError(f"a case is a TOML file path, a dict or a Case, not {type(source).__name__}")
     try:
         case = Case.model_validate(data)
     except ValidationError as exc:
@@ -231,15 +252,42 @@ def load_case(source) -> Case:
     return case
 
 
+def _read_toml(path):
+    """The table of a TOML case file, or a CaseError saying why it cannot be read."""
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise CaseError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise CaseError(f"{path}: is a directory, not a case file") from None
+    except UnicodeDecodeError:
+        raise CaseError(f"{path}: not a text (UTF-8) file; a case file is TOML") from None
+    except OSError as exc:
+        raise CaseError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"{path}: not valid TOML ({exc})") from None
+
+
 def _check_geometry(case):
     """Checks that need the whole chain: continuity, zero-length pieces, element counts."""
+    with np.errstate(over="ignore", invalid="ignore"):  # coordinates near the float limit: refused there
+        _check_chain(case)
+
+
+def _check_chain(case):
     previous_end = None
     for i, seg in enumerate(case.segment):
         pts = np.asarray(segment_points(seg, previous_end))
         pieces = np.diff(pts, axis=0)
         lengths = np.linalg.norm(pieces, axis=1)
+        if not np.all(np.isfinite(lengths)):
+            raise CaseError(f"segment.{i}: coordinates too large (a length overflows the float range)")
         if np.any(lengths <= 1e-12 * max(1.0, np.abs(pts).max())):
             raise CaseError(f"segment.{i}: zero-length segment (or polyline piece)")
+        if not np.isfinite(np.linalg.norm(seg.up)):
+            raise CaseError(f"segment.{i}.up: too large (its length overflows the float range)")
         if not np.linalg.norm(seg.up) > 0.0:
             raise CaseError(f"segment.{i}.up: the zero vector gives no section normal")
         up = np.asarray(seg.up) / np.linalg.norm(seg.up)
@@ -250,6 +298,10 @@ def _check_geometry(case):
         if seg.elements is not None and seg.elements % (len(pts) - 1):
             raise CaseError(f"segment.{i}.elements: must be a multiple of the {len(pts) - 1} polyline pieces")
         previous_end = pts[-1]
+    total = sum(seg.elements or len(seg.points or [0, 0]) - 1 for seg in case.segment)
+    if total > MAX_ELEMENTS:
+        raise CaseError(f"segment: {total} elements in all, more than the limit of {MAX_ELEMENTS} (morphjax.case."
+                        "MAX_ELEMENTS: the tangent is a dense matrix of 6 (n + 1) unknowns)")
 
 
 def segment_points(seg, previous_end):
@@ -260,19 +312,38 @@ def segment_points(seg, previous_end):
     return jnp.stack([jnp.asarray(start, dtype=float), jnp.asarray(seg.end, dtype=float)])
 
 
+def _toml_value(v):
+    """A TOML value: booleans, integers, floats (nan, inf), strings, arrays and inline tables."""
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return "nan" if v != v else ("inf" if v > 0 else "-inf") if v in (math.inf, -math.inf) else repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
+    return "[" + ", ".join(_toml_value(x) for x in list(v)) + "]"
+
+
+def _toml_key(key):
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key, ensure_ascii=False)
+
+
 def to_toml(data) -> str:
-    """The case-file text (TOML) of a case dictionary (tables of numbers, strings, booleans and arrays)."""
-    def value(v):
-        return str(v).lower() if isinstance(v, bool) else json.dumps(v)
-
+    """The case-file text (TOML) of a case dictionary (tables of numbers, strings, booleans and arrays;
+    non-finite numbers as TOML's nan and inf). `load_case(to_toml(d))` reads the case `d`."""
     def tables(v):
-        return [v] if isinstance(v, dict) else v if isinstance(v, list) and v and isinstance(v[0], dict) else None
+        return ([v] if isinstance(v, dict) else
+                v if isinstance(v, list) and v and all(isinstance(t, dict) for t in v) else None)
 
-    lines = [f"{k} = {value(v)}" for k, v in data.items() if tables(v) is None and v is not None]
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data.items() if tables(v) is None and v is not None]
     for key, v in data.items():
         for table in tables(v) or []:
-            lines.append(f"[[{key}]]" if isinstance(v, list) else f"[{key}]")
-            lines += [f"{k} = {value(x)}" for k, x in table.items() if x is not None]
+            lines.append(f"[[{_toml_key(key)}]]" if isinstance(v, list) else f"[{_toml_key(key)}]")
+            lines += [f"{_toml_key(k)} = {_toml_value(x)}" for k, x in table.items() if x is not None]
     return "\n".join(lines) + "\n"
 
 

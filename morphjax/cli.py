@@ -1,7 +1,9 @@
-"""The `morphjax` command: solve a case file, run the validation cases."""
+"""The `morphjax` command: solve or check a case file, run the validation cases.
+
+Exit status: 0 done (a converged solve), 1 a solve that did not converge (the partial result is still
+written), 2 an invalid case or command line (a message naming the key, before anything is solved)."""
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -30,44 +32,94 @@ def _summary(result):
     ] if "aero" in result else []))
 
 
+def _refuse(exc):
+    """The one-line message of an invalid case or command line, on stderr (control characters escaped)."""
+    message = str(exc).encode("unicode_escape").decode("ascii") if not str(exc).isprintable() else str(exc)
+    print(f"morphjax: {message}", file=sys.stderr)
+
+
+def _output_path(path):
+    """Refuse an output path that cannot be written before anything is solved (a CaseError naming -o)."""
+    from morphjax.case import CaseError
+
+    if path is not None:
+        p = Path(path)
+        if p.is_dir():
+            raise CaseError(f"-o {path}: is a directory; give a file name for the result JSON")
+        if not p.parent.is_dir():
+            raise CaseError(f"-o {path}: the folder {p.parent} does not exist")
+
+
+def check_case(source):
+    """Everything that can be checked of a case without solving it: the schema (`load_case`), the mesh and
+    its indices (`build_model`) and the flight condition (Mach from ISA). Returns the `Case`."""
+    from morphjax.api import aeroelastic_problem
+    from morphjax.case import load_case
+    from morphjax.model import build_model
+
+    case = load_case(source)
+    model = build_model(case)
+    if case.flight is not None:
+        aeroelastic_problem(case, model)
+    return case
+
+
+def _warn(result):
+    for w in result.get("warnings", []):
+        print(f"morphjax: warning: {w}", file=sys.stderr)
+
+
 def solve_command(args):
     from morphjax.api import failure_message, solve_case
     from morphjax.case import CaseError
+    from morphjax.io import write_json
 
     if args.sensitivities and not args.outputs:
         print("morphjax: --sensitivities IN... needs the outputs after --, e.g. "
               "--sensitivities flight.speed -- aero.CD root.bending_moment", file=sys.stderr)
         return 2
     try:
-        if args.sensitivities:  # refuse unknown inputs before solving
-            from morphjax.case import load_case
-            from morphjax.sensitivity import case_value
+        _output_path(args.output)
+        case = check_case(args.case)
+        if args.sensitivities:  # refuse unknown inputs and outputs before solving
+            from morphjax.sensitivity import case_function
 
-            case = load_case(args.case)
-            for path in args.sensitivities:
-                case_value(case, path)
-        result = solve_case(args.case, raise_on_failure=False)
+            case_function(case, args.sensitivities, args.outputs)
+        result = solve_case(case, raise_on_failure=False)
     except CaseError as exc:
-        print(f"morphjax: {exc}", file=sys.stderr)
+        _refuse(exc)
         return 2
     print(_summary(result))
+    _warn(result)
     if not result["converged"]:
         if args.output:
-            Path(args.output).write_text(json.dumps(result, indent=1))
+            write_json(args.output, result)
         print(f"morphjax: {failure_message(result)}", file=sys.stderr)
         return 1
     if args.sensitivities:
         from morphjax.sensitivity import jacobian_table
 
         try:
-            _, J, table = jacobian_table(args.case, args.sensitivities, args.outputs)
+            _, J, table = jacobian_table(case, args.sensitivities, args.outputs)
         except CaseError as exc:
-            print(f"morphjax: {exc}", file=sys.stderr)
+            _refuse(exc)
             return 2
         print("\nSensitivities (implicit differentiation; inputs in case-file units, degrees for angles):\n" + table)
         result["sensitivities"] = {"inputs": args.sensitivities, "outputs": args.outputs, "jacobian": J.tolist()}
     if args.output:
-        Path(args.output).write_text(json.dumps(result, indent=1))
+        write_json(args.output, result)
+    return 0
+
+
+def check_command(args):
+    from morphjax.case import CaseError
+
+    try:
+        case = check_case(args.case)
+    except CaseError as exc:
+        _refuse(exc)
+        return 2
+    print(f"{args.case}: valid case{f' ({case.title})' if case.title else ''}")
     return 0
 
 
@@ -93,6 +145,9 @@ def main(argv=None):
                         "lone --, the outputs (aero.CD root.bending_moment tip.displacement.2 ...): prints the "
                         "Jacobian table and adds it to the JSON")
     p.set_defaults(func=solve_command, outputs=[])
+    p = sub.add_parser("check", help="check a TOML case file without solving it (exit 0 valid, 2 invalid)")
+    p.add_argument("case", help="case file (TOML)")
+    p.set_defaults(func=check_command)
     p = sub.add_parser("validate", help="run the reference cases, print the comparison, write plots")
     p.add_argument("-o", "--output", default="validation", help="output folder (default: validation)")
     p.set_defaults(func=validate_command)

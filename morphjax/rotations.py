@@ -2,11 +2,13 @@
 
 All functions are exact, finite and differentiable at (and near) zero angle, using the double-``where``
 pattern: the singular branch is never evaluated with an argument that makes its value or gradient infinite.
+`log_so3` is also exact at and near an angle of pi (see there).
 """
 
 import jax.numpy as jnp
 
 _SMALL = 1e-4  # below this angle (rad) the Taylor series are exact to float64 round-off
+_AT_PI = 1e-13  # sin t below this: the angle is pi to round-off, the sign of axial(R) is noise
 
 
 def skew(v):
@@ -47,20 +49,33 @@ def exp_so3(v):
 
 
 def log_so3(r):
-    """Rotation vector of a rotation matrix, angle in [0, pi): (..., 3, 3) -> (..., 3) rad.
+    """Rotation vector of a rotation matrix, angle t in [0, pi]: (..., 3, 3) -> (..., 3) rad.
 
-    Uses t = atan2(|axial(R)|, (tr R - 1)/2), v = t / sin t * axial(R); exact at zero angle. Rotations of
-    angle near pi are not needed by the corotational element (element-local rotations are small).
+    t = atan2(|axial(R)|, (tr R - 1)/2). Away from pi, v = t / sin t * axial(R) (a series at zero angle).
+    Near pi (cos t < 0, sin t < 1/2) the axial vector is too small to give the axis accurately, so the axis n
+    comes from the symmetric part, sym(R) - cos t I = (1 - cos t) n n^T (its column of largest diagonal), with
+    the sign of axial(R) = sin t n. At pi (sin t < 1e-13, the round-off of axial(R)) both n and -n are exact;
+    the one returned has its largest-magnitude component positive (the branch is discontinuous there, so no gradient exists at pi;
+    everywhere else the value and its gradient are finite).
     """
     w = unskew(r)
     s2 = jnp.sum(w * w, axis=-1)
     c = 0.5 * (jnp.trace(r, axis1=-2, axis2=-1) - 1.0)
     small = (s2 < _SMALL**2) & (c > 0.0)
-    s = jnp.sqrt(jnp.where(small, 1.0, s2))
-    t = jnp.arctan2(s, c)
+    near_pi = (s2 < 0.25) & (c < 0.0)
+    s = jnp.sqrt(jnp.where(small | (s2 == 0.0), 1.0, s2))
+    t = jnp.arctan2(jnp.where(s2 == 0.0, 0.0, s), c)
     # t / sin t with sin t = s; near zero: 1 + s^2/6 + 3 s^4/40 (series of asin(s)/s, c > 0 there)
-    f = jnp.where(small, 1.0 + s2 / 6.0 + 3.0 * s2 * s2 / 40.0, t / s)
-    return f[..., None] * w
+    f = jnp.where(small, 1.0 + s2 / 6.0 + 3.0 * s2 * s2 / 40.0, t / jnp.where(near_pi, 1.0, s))
+    # near pi: the axis from the symmetric part
+    b = 0.5 * (r + jnp.swapaxes(r, -1, -2)) - c[..., None, None] * jnp.eye(3, dtype=r.dtype)
+    diag = jnp.diagonal(b, axis1=-2, axis2=-1)
+    k = jnp.argmax(diag, axis=-1)
+    column = jnp.take_along_axis(b, k[..., None, None], axis=-1)[..., 0]
+    norm = jnp.sqrt(jnp.where(near_pi, jnp.take_along_axis(diag, k[..., None], -1)[..., 0] * (1.0 - c), 1.0))
+    n = column / norm[..., None]
+    sign = jnp.where((jnp.sum(n * w, axis=-1) < 0.0) & (s2 > _AT_PI**2), -1.0, 1.0)
+    return jnp.where(near_pi[..., None], (sign * t)[..., None] * n, f[..., None] * w)
 
 
 def rotation_about(axis, angle):

@@ -31,6 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
+from morphjax.io import write_npz
+
 AXIS = "points"
 
 
@@ -147,7 +149,5 @@ def _load(path, key):
 
 
 def _save(path, key, done):
-    path = Path(path)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, key=key, **{f"{s}_{i}": a for s, leaves in done.items() for i, a in enumerate(leaves)})
-    tmp.replace(path)  # atomic: an interruption leaves the previous checkpoint whole
+    """Atomic (morphjax.io): an interruption leaves the previous checkpoint whole."""
+    write_npz(path, key=key, **{f"{s}_{i}": a for s, leaves in done.items() for i, a in enumerate(leaves)})
