@@ -9,8 +9,8 @@ from typing import Annotated, Literal, Optional, Union
 
 import jax.numpy as jnp
 import numpy as np
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, ValidationError, field_validator,
-                      model_validator)
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, ValidationError, WrapValidator,
+                      field_validator, model_validator)
 
 from morphjax.structure.section import NAMES as STIFFNESS_NAMES, check_spd
 
@@ -36,7 +36,19 @@ Int = Annotated[int, BeforeValidator(_number)]
 Bool = StrictBool  # true or false, not 1 or "yes"
 Vec3 = Annotated[list[Real], Field(min_length=3, max_length=3)]
 Positive = Annotated[Real, Field(gt=0.0)]
-Distribution = Union[Real, Annotated[list[Real], Field(min_length=2, max_length=2)]]  # value or [root, tip]
+
+
+def _one_value_or_two(value, handler):
+    """A number or [root, tip]: one clear message instead of one per member of the union."""
+    try:
+        return handler(value)
+    except ValidationError as exc:
+        what = "finite " if any(e["type"] == "finite_number" for e in exc.errors()) else ""
+        raise ValueError(f"must be a {what}number or a list [root, tip] of two {what}numbers, got {value!r}") from None
+
+
+Distribution = Annotated[Union[Real, Annotated[list[Real], Field(min_length=2, max_length=2)]],  # value or [root, tip]
+                         WrapValidator(_one_value_or_two)]
 
 
 class _Strict(BaseModel):
@@ -67,7 +79,8 @@ class Segment(_Strict):
     GJ: Optional[Distribution] = None
     EI_flap: Optional[Distribution] = None
     EI_edge: Optional[Distribution] = None
-    C: Optional[Annotated[list[Vec3 | list[Real]], Field(min_length=6, max_length=6)]] = None
+    C: Optional[Annotated[list[Annotated[list[Real], Field(min_length=6, max_length=6)]],
+                          Field(min_length=6, max_length=6)]] = None
 
     @field_validator("chord", "EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")
     @classmethod

@@ -110,13 +110,13 @@ def run(argv):
     return code, out.getvalue(), err.getvalue()
 
 
-def clean_refusal(code, err):
+def clean_refusal(code, err, where="case.toml"):
     """Exit 2 with a single line that starts with morphjax: and names a key of the case (an unknown key by its
-    name; the file when it is no TOML)."""
+    name; the file `where` when it cannot be read as TOML)."""
     assert code == 2 and "Traceback" not in err, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("morphjax: "), err
-    assert KEYS.search(lines[0]) or "case.toml" in lines[0] or ": unknown key" in lines[0], lines[0]
+    assert KEYS.search(lines[0]) or f"{where}: " in lines[0] or ": unknown key" in lines[0], lines[0]
 
 
 def finite(tree):
