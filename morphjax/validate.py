@@ -1,6 +1,5 @@
 """`morphjax validate`: run the reference cases, print computed vs reference, write plots and tables."""
 
-import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -11,6 +10,7 @@ import numpy as np
 from morphjax.api import aeroelastic_problem, pitch, solve_case, solver_options
 from morphjax.case import load_case
 from morphjax.equilibrium import divergence_speed, linear_response, solve_aeroelastic
+from morphjax.io import write_json, write_text
 from morphjax.model import build_model
 from morphjax.plot import deformed_shapes, spanwise, xy
 from morphjax.rotations import exp_so3
@@ -64,8 +64,7 @@ def beam_cases(outdir):
         r = solve_case(beams.bend45_case(p))
         tip = np.array(r["tip"]["position"])
         name = f"B3 P={p:g}"
-        rows += [_row(name, f"tip {axis} (error / R)", tip[i], ref[i], 1e-2, scale=beams.BEND45_RADIUS)
-                 for i, axis in enumerate("xyz")]
+        rows += [_row(name, f"tip {axis}", tip[i], ref[i], 1.5e-2) for i, axis in enumerate("xyz")]  # "about 1%"
         shapes.append((f"P = {p:g}", np.array(r["nodes"]["position"]), {}))
     x0 = np.array(beams.bend45_case(0)["segment"][0]["points"])
     shapes.insert(0, ("undeformed", x0, {"color": "k", "linestyle": "--"}))
@@ -96,8 +95,8 @@ def hale_cases(outdir):
                  _row(name, "tip z (m) vs SHARPy", x[-1, 2], z_ref, tol)]
         curves.append((f"{alpha:g} deg (morphjax)", x[:, 1], [x[:, 2], _twist_along_span(r, model)], {}))
         curves.append((f"{alpha:g} deg (SHARPy tip)", [y_ref], [[z_ref], None], {"marker": "o", "color": "k"}))
-    rows.append(_row("E1 2 deg", "tip z / linear strip theory (must be < 1)", rows[1]["computed"] /
-                     hale.STRIP_TIP_DEFLECTION_2DEG, 0.6895, 0.5))
+    rows.append(_info("E1 2 deg", "tip z / linear strip theory (< 1: 3-D tip relief, nonlinear shortening)",
+                      rows[1]["computed"] / hale.STRIP_TIP_DEFLECTION_2DEG))
     spanwise(curves, outdir / "E1_hale_span.png", "HALE wing, 25 m/s (paper Fig. 5)",
              ["vertical displacement (m)", "elastic twist (deg)"])
 
@@ -162,12 +161,14 @@ def moment_cases(outdir):
             force[axis] = float(load)
             r = solve_case(case | {"load": [{"node": -1, "force": force}], "solver": {"steps": 4, "energy_points": 1}})
             x = np.array(r["nodes"]["position"])
-            computed.append(abs(r["morphing"][kind][0]["moment"]))
+            computed.append(r["morphing"][kind][0]["moment"])
+            # signed (DESIGN.md section 5): each load pushes its mechanism in the positive sense (up, aft, nose
+            # up), so the actuator holds it with a negative moment
             if kind == "twist":  # eq. 35, phi the twist of the wing tip (node 16; the arm follows it)
                 phi = _pitch_of_node(r, 16)
-                analytic.append(load * math.cos(phi) * 0.25 * hale.CHORD)
+                analytic.append(-load * math.cos(phi) * 0.25 * hale.CHORD)
             else:  # eqs. 33-34: arm = L - dy of the tip element
-                analytic.append(load * (x[16, 1] - x[15, 1]))
+                analytic.append(-load * (x[16, 1] - x[15, 1]))
         extent = {"fold": f"tip z / semi-span {x[16, 2] / hale.HALF_SPAN:.2f}",
                   "shear": f"tip x / semi-span {x[16, 0] / hale.HALF_SPAN:.2f}",
                   "twist": f"tip twist {_pitch_of_node(r, 16):.2f} rad"}[kind]
@@ -233,6 +234,6 @@ def run(outdir="validation"):
     outdir.mkdir(parents=True, exist_ok=True)
     rows = beam_cases(outdir) + hale_cases(outdir) + morphed_hale_cases(outdir) + moment_cases(outdir)
     table = format_table(rows)
-    (outdir / "table.md").write_text(table + "\n")
-    (outdir / "results.json").write_text(json.dumps(rows, indent=1))
+    write_text(outdir / "table.md", table + "\n")
+    write_json(outdir / "results.json", rows)
     return rows, table

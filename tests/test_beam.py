@@ -68,7 +68,7 @@ def test_B2_tip_moment_circle(cantilever, k, follower):
     if k < 4:
         assert abs(x[-1, 1] - 1.0 - u) <= 5e-3 * abs(u)
         assert abs(x[-1, 2] - w) <= 5e-3 * w
-    assert np.linalg.norm(x[-1] - x[0]) <= (0.01 if k == 4 else 1.0)
+    assert abs(np.linalg.norm(x[-1] - x[0]) - 2 * math.sin(t / 2) / t) <= 5e-3 * (2 * math.sin(t / 2) / t if k < 4 else 2)  # arc chord
     # constant curvature: all nodes on one circle (least-squares fit), of radius L/t within 0.5%
     A = np.stack([2 * x[:, 1], 2 * x[:, 2], np.ones(len(x))], 1)
     a, b, c = np.linalg.lstsq(A, x[:, 1] ** 2 + x[:, 2] ** 2, rcond=None)[0]
@@ -81,10 +81,12 @@ def test_B2_tip_moment_circle(cantilever, k, follower):
 
 @pytest.mark.parametrize("load,ref", sorted(beams.BEND45.items()))
 def test_B3_bend45(load, ref):
-    """REFERENCES.md B3: tip of the 45-degree bend within 1% of the radius of Simo & Vu-Quoc's."""
+    """REFERENCES.md B3: every tip coordinate within 1.5% of Simo & Vu-Quoc's ("about 1%"; measured 1.25% on x
+    at P = 600, 0.99% on z at 300); 1% of the radius allowed 6% on x. With GJ = 8.333e5 (the other torsion
+    constant) x is 5% off and this fails."""
     r = solve_case(beams.bend45_case(load))
-    err = np.abs(np.array(r["tip"]["position"]) - ref) / beams.BEND45_RADIUS
-    assert err.max() <= 1e-2, err
+    err = np.abs(np.array(r["tip"]["position"]) - ref) / np.abs(ref)
+    assert err.max() <= 1.5e-2, err
 
 
 def linear_tip_compliance(C_root, C_tip, L):

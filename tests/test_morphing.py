@@ -32,12 +32,13 @@ def positions(r):
                                        {"fold": [{"node": 4, "angle": -30.0}], "shear": [{"segment": 1, "angle": 10.0}],
                                         "twist": [{"segment": 0, "angle": 4.0}]}])
 def test_unloaded_morphing_is_force_free(mechanism):
-    """Without loads every mechanism moves the wing with zero actuation moment and no strain."""
+    """Without loads every mechanism moves the wing with zero actuation moment and no strain: no root force
+    and no root moment, each checked on its own (the sum of the two vectors would pass opposite ones)."""
     r = solve_case(wing() | mechanism)
     for kind in ("fold", "shear", "twist"):
         for m in r["morphing"][kind]:
             assert abs(m["moment"]) < 1e-8
-    assert np.abs(r["root"]["force"] + r["root"]["moment"]).max() < 1e-8
+    assert np.abs(r["root"]["force"]).max() < 1e-8 and np.abs(r["root"]["moment"]).max() < 1e-8
 
 
 @pytest.mark.parametrize("mechanism", [{"fold": [{"node": 4, "angle": 0.0}]}, {"twist": [{"segment": 1, "angle": 0.0}]},
@@ -98,7 +99,9 @@ def test_E2_shear_moment(force):
 @pytest.mark.parametrize("force", [2.0, 10.0, 30.0])
 def test_E2_twist_moment(force):
     """Paper eq. 35: M_t = F_z cos(phi) 0.25 c for a force at the quarter chord of the tip (a stiff arm to
-    the quarter chord carries it), phi the tip twist, up to 0.75 rad."""
+    the quarter chord carries it), phi the tip twist, up to 0.75 rad. Signed (DESIGN.md section 5: the moment
+    on the outboard part, positive nose up): the upward force ahead of the axis pitches the tip nose up, so the
+    actuator holds it nose down, M_t < 0; the former abs() passed a moment of the wrong sign."""
     arm = {"start": [0, 6, 0], "end": [-0.25, 6, 0], "elements": 1, "EA": 1e9, "GA_chord": 1e9, "GA_normal": 1e9,
            "GJ": 1e7, "EI_flap": 1e7, "EI_edge": 1e7}
     case = wing(arm, GJ=5.0, EI_flap=1e6, EI_edge=1e6) | {
@@ -106,7 +109,7 @@ def test_E2_twist_moment(force):
         "solver": {"steps": 4}}
     r = solve_case(case)
     phi = math.radians(r["tip"]["twist"])
-    assert abs(r["morphing"]["twist"][0]["moment"]) == pytest.approx(force * math.cos(phi) * 0.25, rel=1e-2)
+    assert r["morphing"]["twist"][0]["moment"] == pytest.approx(-force * math.cos(phi) * 0.25, rel=1e-2)
     if force == 30.0:
         assert phi > 0.7
 
@@ -152,7 +155,40 @@ def test_actuation_work_is_the_change_of_potential_energy(mechanism):
         works.append(r["morphing"][kind][0]["work"])
     assert abs(works[-1] - expected) <= 1e-4 * abs(expected), (works, expected)
     assert abs(works[-1] - expected) < abs(works[0] - expected)
-    assert r["morphing"][kind][0]["energy"] >= max(works[-1], 0.0) - 1e-9
+    work, energy = quadrature(lambda l: base | scaled(mechanism, l), kind, 8)
+    assert r["morphing"][kind][0]["work"] == pytest.approx(work, rel=1e-8)
+    assert r["morphing"][kind][0]["energy"] == pytest.approx(energy, rel=1e-8, abs=1e-12)
+
+
+def scaled(mechanism, l):
+    """The mechanisms of `mechanism` at the fraction l of their angles."""
+    return {kind: [m | {"angle": l * m["angle"]} for m in ms] for kind, ms in mechanism.items()}
+
+
+def quadrature(case_at, kind, points):
+    """Work and non-regenerative energy (J) of the first mechanism of `kind` on the path case_at(l), l from 0
+    to 1, computed here: the moments M_i of separately solved cases at the Gauss-Legendre points, work =
+    sum w_i M_i da, energy = sum w_i max(M_i da, 0) (paper eqs. 22, 28, 32), da the angle change (rad)."""
+    x, w = np.polynomial.legendre.leggauss(points)
+    levels, weights = 0.5 * (x + 1.0), 0.5 * w
+    da = math.radians(case_at(1.0)[kind][0]["angle"] - case_at(0.0)[kind][0]["angle"])
+    power = np.array([solve_case(case_at(float(l)) | {"solver": case_at(float(l)).get("solver", {}) |
+                                                      {"energy_points": 1}})["morphing"][kind][0]["moment"] * da
+                      for l in levels])
+    return float(weights @ power), float(weights @ np.maximum(power, 0.0))
+
+
+def test_energy_counts_only_the_delivered_work():
+    """A fold up to 150 deg under a downward tip load, a path on which the moment changes sign: up to the
+    vertical the load opposes the fold (the actuator delivers work), past it the load helps (the actuator
+    brakes and recovers nothing). The energy equals the independent quadrature of max(M da, 0),
+    strictly above max(work, 0) (the former check was only energy >= max(work, 0))."""
+    case = wing() | {"load": [{"node": -1, "force": [0.0, 0.0, -100.0]}], "fold": [{"node": 4, "angle": 150.0}],
+                     "solver": {"steps": 1, "energy_points": 6}}
+    r = solve_case(case)["morphing"]["fold"][0]
+    work, energy = quadrature(lambda l: case | scaled({"fold": case["fold"]}, l), "fold", 6)
+    assert r["work"] == pytest.approx(work, rel=1e-8) and r["energy"] == pytest.approx(energy, rel=1e-8)
+    assert r["energy"] > max(r["work"], 0.0) + 0.1 * abs(r["energy"])
 
 
 def test_springs_only_work_equals_stored_spring_energy():
@@ -205,8 +241,13 @@ def test_path_between_two_morph_states_and_flight_points():
     fixed = actuation_energy(slow)["fold"][0]
     assert actuation_energy(slow, start=start)["fold"][0]["work"] == pytest.approx(fixed["work"], rel=1e-10)
     changing = actuation_energy(fast, start=start)["fold"][0]
-    assert changing["work"] != pytest.approx(fixed["work"], rel=1e-3)  # the flight point matters
-    assert changing["energy"] >= max(changing["work"], 0.0) - 1e-12
+    # the flight point changes linearly with the angles: the same quadrature computed here from separately
+    # solved cases (fold 20 l deg at 10 + 4 l m/s) (it replaced a check that the work differs from `fixed`,
+    # which any change of the path, right or wrong, passes)
+    work, energy = quadrature(lambda l: fast | {"flight": fast["flight"] | {"speed": 10.0 + 4.0 * l},
+                                                "fold": [{"node": 12, "angle": 20.0 * l}]}, "fold", 3)
+    assert changing["work"] == pytest.approx(work, rel=1e-8) and changing["energy"] == pytest.approx(energy, rel=1e-8)
+    assert abs(changing["work"] - fixed["work"]) > 0.1 * abs(fixed["work"])
 
 
 @pytest.mark.parametrize("name", ["folded 30 deg", "sheared 20 deg + twisted -5 deg"])
@@ -257,3 +298,30 @@ def test_morphing_together_with_the_load_reaches_the_same_equilibrium():
     np.testing.assert_allclose(positions(together), positions(first), atol=1e-9)
     assert together["morphing"]["fold"][0]["moment"] == pytest.approx(first["morphing"]["fold"][0]["moment"],
                                                                        rel=1e-8)
+
+
+def test_failed_path_solve_is_reported_not_raised():
+    """The HALE wing twisted 12 deg (wash-in) and trimmed to 467 N within max_alpha = 4 deg converges, but
+    the less twisted wings along the energy path cannot make that lift there: `solve_case(...,
+    raise_on_failure=False)` used to raise ConvergenceError; now work and energy are None and a warning says
+    why (`actuation_energy`, which is asked for the path itself, still raises). The same wing reports section
+    cl beyond the polar's range, and Mach above 0.7 when flown at 0.75 (only then)."""
+    from morphjax import solver
+    from morphjax.api import actuation_energy
+    from morphjax.studies import hale
+
+    case = hale.case(2.0, weight=467.0) | {"twist": [{"elements": [0, 15], "angle": 12.0}]}
+    case["solver"] |= {"max_alpha": 4.0, "energy_points": 2}
+    r = solve_case(case, raise_on_failure=False)
+    assert r["converged"] and abs(r["alpha"]) < 4.0
+    twist = r["morphing"]["twist"][0]
+    assert twist["work"] is None and twist["energy"] is None and math.isfinite(twist["moment"])
+    assert any(w.startswith("morphing: no work or energy (a solve along the morphing path did not converge")
+               for w in r["warnings"]), r["warnings"]
+    assert any(w.startswith("section |cl| up to 1.1") for w in r["warnings"]), r["warnings"]
+    assert not any("mach" in w for w in r["warnings"])
+    with pytest.raises(solver.ConvergenceError):
+        actuation_energy(case)
+    with pytest.warns(UserWarning, match="Prandtl-Glauert"):
+        fast = solve_case(case | {"flight": case["flight"] | {"mach": 0.75}}, raise_on_failure=False)
+    assert "flight.mach = 0.750 > 0.7: Prandtl-Glauert loses accuracy (no transonic effects)" in fast["warnings"]

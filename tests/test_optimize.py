@@ -399,7 +399,17 @@ def test_options_are_applied():
     assert res.nit > free.nit
     with pytest.raises(TypeError):
         minimize(toy, [4.0, 3.0, 2.0], (0.0, 5.0), optimizer="adam")
-    assert MMAOptions(move=0.05) == MMAOptions(move=0.05)
+
+
+def test_options_object_is_applied():
+    """options=MMAOptions(move=0.05) takes the same iterates as move=0.05 (it replaced a comparison of an
+    object with its own copy, which passes whatever minimize does with options: ignoring them, this fails,
+    since the default move limit 0.5 takes other, larger first steps)."""
+    by_object = minimize(toy, [4.0, 3.0, 2.0], (0.0, 5.0), options=MMAOptions(move=0.05), tol=1e-8, verbose=False)
+    by_keyword = minimize(toy, [4.0, 3.0, 2.0], (0.0, 5.0), move=0.05, tol=1e-8, verbose=False)
+    free = minimize(toy, [4.0, 3.0, 2.0], (0.0, 5.0), tol=1e-8, verbose=False)
+    np.testing.assert_array_equal(by_object.history.x, by_keyword.history.x)
+    assert by_object.nit == by_keyword.nit != free.nit
 
 
 # --- the optax route -----------------------------------------------------------------------------------
@@ -407,11 +417,13 @@ def test_options_are_applied():
 
 @pytest.mark.parametrize("optimizer", ["lbfgs", "adam"])
 def test_optax_route_reaches_o1(optimizer):
-    res = minimize(toy, [4.0, 3.0, 2.0], (0.0, 5.0), method="optax", optimizer=optimizer, tol=1e-5,
+    """REFERENCES.md O1 to its printed 4 decimals (half a unit of the last one, plus 5e-5 for the solver):
+    the former 1e-3 passed an optimum 10 units off in the 4th decimal."""
+    res = minimize(toy, [4.0, 3.0, 2.0], (0.0, 5.0), method="optax", optimizer=optimizer, tol=1e-7,
                    verbose=False)
     assert res.success, res.message
-    assert np.max(np.abs(res.x - TOY_X)) < 1e-3
-    assert abs(res.fun - TOY_F) < 1e-3
+    assert np.max(np.abs(res.x - TOY_X)) < 1e-4
+    assert abs(res.fun - TOY_F) < 1e-4
 
 
 def test_optax_route_matches_slsqp_on_convex_problem():
