@@ -94,6 +94,13 @@ class Segment(_Strict):
             raise ValueError(f"axis must lie in [0, 1] (fraction of the chord), got {v}")
         return v
 
+    @field_validator("twist")
+    @classmethod
+    def _check_twist(cls, v):
+        if any(not -90.0 < t < 90.0 for t in (v if isinstance(v, list) else [v])):
+            raise ValueError(f"twist must lie within (-90, 90) deg (a geometric incidence), got {v}")
+        return v
+
     @field_validator("C")
     @classmethod
     def _check_C(cls, v):
@@ -134,6 +141,13 @@ class Flight(_Strict):
     alpha: Real = 0.0
     weight: Annotated[Real, Field(ge=0.0)] = 0.0
     load_factor: Positive = 1.0
+
+    @field_validator("alpha")
+    @classmethod
+    def _attached(cls, v):
+        if not -90.0 < v < 90.0:
+            raise ValueError(f"alpha must lie within (-90, 90) deg, got {v}")
+        return v
 
     @field_validator("mach")
     @classmethod

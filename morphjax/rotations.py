@@ -55,8 +55,8 @@ def log_so3(r):
     Near pi (cos t < 0, sin t < 1/2) the axial vector is too small to give the axis accurately, so the axis n
     comes from the symmetric part, sym(R) - cos t I = (1 - cos t) n n^T (its column of largest diagonal), with
     the sign of axial(R) = sin t n. At pi (sin t < 1e-13, the round-off of axial(R)) both n and -n are exact;
-    the one returned has its largest-magnitude component positive (the branch is discontinuous there, so no gradient exists at pi;
-    everywhere else the value and its gradient are finite).
+    the one returned has its largest-magnitude component positive (the branch is discontinuous there, so no
+    gradient exists at pi; everywhere else the value and its gradient are finite).
     """
     w = unskew(r)
     s2 = jnp.sum(w * w, axis=-1)

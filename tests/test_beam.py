@@ -68,7 +68,8 @@ def test_B2_tip_moment_circle(cantilever, k, follower):
     if k < 4:
         assert abs(x[-1, 1] - 1.0 - u) <= 5e-3 * abs(u)
         assert abs(x[-1, 2] - w) <= 5e-3 * w
-    assert abs(np.linalg.norm(x[-1] - x[0]) - 2 * math.sin(t / 2) / t) <= 5e-3 * (2 * math.sin(t / 2) / t if k < 4 else 2)  # arc chord
+    chord = 2 * math.sin(t / 2) / t  # |tip - root| of the arc, 0 for the circle (was: <= 1.0, always true for k < 4)
+    assert abs(np.linalg.norm(x[-1] - x[0]) - chord) <= (5e-3 * chord if k < 4 else 0.01)
     # constant curvature: all nodes on one circle (least-squares fit), of radius L/t within 0.5%
     A = np.stack([2 * x[:, 1], 2 * x[:, 2], np.ones(len(x))], 1)
     a, b, c = np.linalg.lstsq(A, x[:, 1] ** 2 + x[:, 2] ** 2, rcond=None)[0]

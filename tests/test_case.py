@@ -6,8 +6,11 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+from morphjax.api import solve_case
 from morphjax.case import CaseError, load_case, to_toml
 from morphjax.cli import main
 from morphjax.model import build_model
@@ -53,6 +56,19 @@ BAD = {
     "elements not a multiple of pieces": (lambda c: seg(c).pop("end") and seg(c).pop("start") and
                                           seg(c).update(points=[[0, 0, 0], [0, 1, 0], [0, 2, 0]], elements=3),
                                           "segment.0.elements"),
+    "density and altitude": (lambda c: c.update(flight={"speed": 10.0, "density": 1.0, "altitude": 100.0}),
+                             "flight: give either density or altitude, not both"),
+    "neither density nor altitude": (lambda c: c.update(flight={"speed": 10.0}), "flight: missing density"),
+    "altitude beyond the ISA table": (lambda c: c.update(flight={"speed": 10.0, "altitude": 40000.0}),
+                                      "flight.altitude"),
+    "rigid and morphing": (lambda c: c.update(rigid=True, fold=[{"node": 10, "angle": 5.0}]),
+                           "rigid: morphing mechanisms need a deformable structure"),
+    "zero load factor": (lambda c: c.update(flight={"speed": 10.0, "density": 1.0, "load_factor": 0.0}),
+                         "flight.load_factor"),
+    "negative wake length": (lambda c: c.update(aero={"wake_length": -1.0}), "aero.wake_length"),
+    "zero reference area": (lambda c: c.update(aero={"reference_area": 0.0}), "aero.reference_area"),
+    "symmetric not a boolean": (lambda c: c.update(aero={"symmetric": "no"}), "aero.symmetric"),
+    "axis beyond the chord": (lambda c: seg(c).update(axis=1.5), "segment.0.axis"),
     "discontinuous chain": (lambda c: c["segment"].append({**copy.deepcopy(seg(c)), "start": [0.0, 2.0, 0.0],
                                                             "end": [0.0, 3.0, 0.0]}), "segment.1.start"),
 }
@@ -132,3 +148,118 @@ def test_cli_failed_solve_exits_nonzero_and_writes_partial_result(tmp_path, caps
 def test_console_script_is_installed():
     done = subprocess.run([sys.executable, "-m", "morphjax.cli", "--help"], capture_output=True, text=True)
     assert done.returncode == 0 and "validate" in done.stdout
+
+
+# --- the rules of DESIGN.md sections 3-4 through the case file -------------------------------------------
+
+SMALL = beams.cantilever(4, EI=1.0, GJ=1.0, stiff=1e4, force=[0.0, 0.0, 1e-4], moment=[0.0, 0.0, 0.0])
+
+
+def test_up_turns_the_section():
+    """`up` is the section normal e3 (the flap direction): with up = +x, a vertical tip load bends the edge
+    stiffness, w = P L^3 / (3 EI_edge) (linear limit, B4); with the default +z it bends EI_flap. Ignoring
+    `up` gives 1/3 instead of 1/300 here."""
+    P = SMALL["load"][0]["force"][2]
+    for up, EI in (([1.0, 0.0, 0.0], 100.0), ([0.0, 0.0, 1.0], 1.0)):
+        case = copy.deepcopy(SMALL)
+        seg(case).update(up=up, EI_edge=100.0)
+        np.testing.assert_allclose(build_model(load_case(case)).beam.T0[:, :, 2], [up] * 4, atol=1e-15)
+        w = solve_case(case)["tip"]["displacement"][2]
+        assert w == pytest.approx(P / (3 * EI) + P / 1e4, rel=1e-4)
+
+
+def test_follower_load_through_the_case_file():
+    """`follower = true` turns the tip force with the node: the root reaction is minus the turned force
+    -R_tip F (a dead load gives -F), and the beam bends further than under the dead load."""
+    case = beams.cantilever(4, EI=1.0, GJ=1.0, stiff=1e4, force=[0.0, 0.0, 2.0], moment=[0.0, 0.0, 0.0])
+    dead = solve_case(case)
+    case["load"][0]["follower"] = True
+    follower = solve_case(case)
+    R = Rotation.from_rotvec(follower["nodes"]["rotation"][-1]).as_matrix()
+    np.testing.assert_allclose(follower["root"]["force"], -R @ [0.0, 0.0, 2.0], atol=1e-9)
+    np.testing.assert_allclose(dead["root"]["force"], [0.0, 0.0, -2.0], atol=1e-9)
+    assert abs(follower["tip"]["displacement"][1]) > 1.2 * abs(dead["tip"]["displacement"][1])
+
+
+def test_full_C_matrix_through_the_case_file():
+    """A full coupled 6x6 `C` in the case file: its linear tip compliance is the flexibility integral
+    (REFERENCES.md B4) in the section frame; C = diag of the six named stiffnesses is the named case."""
+    from test_beam import linear_tip_compliance
+
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(6, 6))
+    C = A @ A.T + 6 * np.eye(6)
+    case = copy.deepcopy(SMALL)
+    for key in ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge"):
+        seg(case).pop(key)
+    seg(case)["C"] = C.tolist()
+    model = build_model(load_case(case))
+    T0 = np.asarray(model.beam.T0[0])  # section frame -> body
+    load = 1e-7 * rng.normal(size=6)
+    case["load"][0].update(force=(T0 @ load[:3]).tolist(), moment=(T0 @ load[3:]).tolist())
+    r = solve_case(case)
+    d = np.concatenate([T0.T @ np.asarray(r["tip"]["displacement"]), T0.T @ np.asarray(r["nodes"]["rotation"][-1])])
+    expected = linear_tip_compliance(C, C, 1.0) @ load
+    np.testing.assert_allclose(d, expected, rtol=0, atol=1e-6 * np.abs(expected).max())
+    named = load_case(SMALL)
+    diagonal = copy.deepcopy(SMALL)
+    seg(diagonal)["C"] = np.diag([seg(SMALL)[k] for k in ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap",
+                                                            "EI_edge")]).tolist()
+    for key in ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge"):
+        seg(diagonal).pop(key)
+    np.testing.assert_array_equal(build_model(load_case(diagonal)).beam.C, build_model(named).beam.C)
+
+
+AERO = {"segment": [{"start": [0.0, 0.0, 0.0], "end": [0.0, 4.0, 0.0], "elements": 4, "chord": 1.0,
+                     "axis": 0.4, "EA": 1e9, "GA_chord": 1e9, "GA_normal": 1e9, "GJ": 1e4, "EI_flap": 2e4,
+                     "EI_edge": 5e6}],
+        "flight": {"speed": 30.0, "density": 1.0, "alpha": 3.0, "weight": 200.0, "load_factor": 2.5},
+        "aero": {"symmetric": False, "wake_length": 50.0, "reference_area": 3.0}}
+
+
+def test_flight_and_aero_keys_reach_the_problem():
+    """`symmetric = false`, `wake_length`, `reference_area`, `load_factor` (trimmed lift = load_factor x
+    weight) and `axis` are what the solver gets; the defaults (mirror image, semi-infinite wake, developed
+    area of both wings) where they are not given."""
+    from morphjax.api import aeroelastic_problem
+
+    case = load_case(AERO)
+    topology, config, params = aeroelastic_problem(case, build_model(case))
+    assert config.symmetric is False and config.wake_length == 50.0 and config.trim
+    assert float(params.surface.reference_area) == 3.0 and float(params.target_lift) == 2.5 * 200.0
+    np.testing.assert_array_equal(build_model(case).sections.axis, 0.4)
+    plain = load_case(AERO | {"aero": {}, "flight": AERO["flight"] | {"weight": 0.0}})
+    _, config, params = aeroelastic_problem(plain, build_model(plain))
+    assert config.symmetric is True and config.wake_length is None and not config.trim
+    assert float(params.surface.reference_area) == pytest.approx(2 * 4.0 * 1.0, rel=1e-14)
+
+
+def test_altitude_gives_the_isa_density_and_mach():
+    """altitude = 20000 gives the ISA table's density to its 5 digits (0.088035 kg/m^3, ISO 2533) and
+    Mach = speed / 295.07 m/s: the former 2% comparison of tip heights could not tell it from the HALE
+    density 0.0889 (1% away)."""
+    from morphjax.api import flight_condition
+
+    flight = flight_condition(load_case(GOOD | {"flight": {"speed": 25.0, "altitude": 20000.0}}))
+    assert float(flight.density) == pytest.approx(0.088035, rel=2e-4)
+    assert abs(float(flight.density) - 0.0889) > 20 * 2e-4 * 0.0889
+    assert float(flight.mach) == pytest.approx(25.0 / 295.07, rel=1e-4)
+    given = flight_condition(load_case(GOOD | {"flight": {"speed": 25.0, "altitude": 20000.0, "mach": 0.3}}))
+    assert float(given.mach) == 0.3
+
+
+def test_gradients_under_vmap():
+    """jax.vmap of jax.jacfwd of a case function (implicit differentiation under the solver's vmap lane
+    queue): each point's Jacobian equals central finite differences of the unbatched function (float64)."""
+    import jax
+
+    from morphjax.sensitivity import case_function
+
+    f = case_function(SMALL | {"load": [{"node": -1, "force": [0.0, 0.0, 0.5]}]},
+                      ["segment.0.EI_flap", "load.0.force.2"], ["tip.displacement.2", "tip.displacement.1"])
+    points = np.array([[1.0, 0.5], [1.5, 0.8], [2.0, 1.2]])
+    batched = np.asarray(jax.vmap(jax.jacfwd(f))(points))
+    for x, J in zip(points, batched):
+        h = 1e-6
+        fd = np.stack([(np.asarray(f(x + h * e)) - np.asarray(f(x - h * e))) / (2 * h) for e in np.eye(2)], 1)
+        np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-10)

@@ -44,7 +44,8 @@ def test_unreadable_case_files(tmp_path, make, expected):
 
 
 @pytest.mark.parametrize("edit,expected", [
-    (lambda c: c["segment"][0].update(EA="1e9"), "segment.0.EA: must be a number or a list [root, tip] of two numbers, got '1e9'"),
+    (lambda c: c["segment"][0].update(EA="1e9"),
+     "segment.0.EA: must be a number or a list [root, tip] of two numbers, got '1e9'"),
     (lambda c: c["load"][0].update(follower=1), "load.0.follower"),
     (lambda c: c["load"][0].update(force=[0.0, "1", 0.0]), "load.0.force.1: must be a number, not str '1'"),
     (lambda c: c["segment"][0].update(elements=10**9), f"segment.0.elements: Input should be less than or equal "
