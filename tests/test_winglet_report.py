@@ -5,7 +5,6 @@ deterministic, plausible numbers made up for the test: it checks the rendering (
 relative changes, schema errors), not the physics, which the study's own tests check on a --quick run.
 """
 
-import copy
 import csv
 import math
 

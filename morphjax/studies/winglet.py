@@ -22,7 +22,6 @@ Optimiser: GCMMA as Svanberg publishes it (`design.SVANBERG`), design scaled to 
 import json
 import os
 import platform
-import tempfile
 import time
 from pathlib import Path
 
@@ -34,6 +33,7 @@ from tqdm.auto import tqdm
 from morphjax import aero, api, design
 from morphjax.case import load_case
 from morphjax.equilibrium import solve_aeroelastic
+from morphjax.io import write_json
 from morphjax.model import build_model
 from morphjax.sensitivity import case_function
 from morphjax.studies import atr42
@@ -45,17 +45,6 @@ STRAIGHT = (0.0, 0.0, 0.0)
 TOL, MAXITER = 1e-5, 60  # KKT residual of the scaled problem; outer iterations per optimisation
 FEASIBLE = 1e-6  # largest scaled constraint violation counted as feasible
 SHAPE_POINTS = 3  # the first, the first cruise and the last point
-
-
-def _write_json(path, data):
-    """Write JSON atomically: a temporary file in the same folder, then a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 class Checkpoint:
@@ -73,7 +62,7 @@ class Checkpoint:
         """The piece `name`: from the checkpoint, or computed now and saved."""
         if name not in self.pieces:
             self.pieces[name] = compute()
-            _write_json(self.path, {"quick": self.quick, "pieces": self.pieces})
+            write_json(self.path, {"quick": self.quick, "pieces": self.pieces})
         return self.pieces[name]
 
 
@@ -319,7 +308,7 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
                    "resumed": bool(resume)},
     }
     results["discussion"] = discussion(results)
-    _write_json(out / "results.json", results)
+    write_json(out / "results.json", results)
     return results
 
 

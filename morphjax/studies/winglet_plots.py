@@ -12,7 +12,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from morphjax.studies.winglet_report import CASES, FIGURES, LABELS, WINGLETS, check_results, phase, write_atomic
+from morphjax.io import write_atomic
+from morphjax.studies.winglet_report import CASES, FIGURES, LABELS, WINGLETS, check_results, phase
 
 STYLE = {"original": {"color": "0.3", "ls": "-", "marker": "o", "ms": 3},
          "morphing": {"color": "C0", "ls": "-", "marker": "x", "lw": 1.8},
@@ -258,5 +259,5 @@ def write_figures(results, directory):
     for number, (name, _) in FIGURES.items():
         buffer = io.BytesIO()
         makers[number](results).savefig(buffer, format="png", dpi=DPI)
-        paths.append(write_atomic(folder / name, buffer.getvalue()))
+        paths.append(write_atomic(folder / name, lambda f, data=buffer.getvalue(): f.write(data)))
     return paths

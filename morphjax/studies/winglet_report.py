@@ -8,9 +8,9 @@ Tables 3-6, decisions, per-point tables) and the CSV files, each atomically.
 import csv
 import io
 import math
-import os
-import tempfile
 from pathlib import Path
+
+from morphjax.io import write_text
 
 CASES = ("original", "morphing", "fixed_flight", "fixed_cruise")
 WINGLETS = CASES[1:]
@@ -141,28 +141,13 @@ def descent_shear_back(results, mechanism="shear_with_skin"):
     return back / total if total else None
 
 
-def write_atomic(path, data):
-    """Write `data` (str or bytes) to `path` through a temporary file in the same folder and os.replace."""
-    path = Path(path)
-    data = data.encode() if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-    return path
-
-
 def _csv(path, header, rows):
     """One CSV file: a header line, then the rows (floats written with repr precision)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(header)
     writer.writerows(["" if v is None else v for v in row] for row in rows)
-    return write_atomic(path, buffer.getvalue())
+    return write_text(path, buffer.getvalue())
 
 
 def _csv_files(results, directory):
@@ -525,7 +510,7 @@ def write_report(results, directory):
                 _table6(results, energy), _angles(results), _rbm(results), _per_point(results), _sensitivity(results),
                 _closing(results)]
     report = "\n\n".join("\n".join(lines) for lines in sections) + "\n"
-    return [write_atomic(directory / "report.md", report), *_csv_files(results, directory)]
+    return [write_text(directory / "report.md", report), *_csv_files(results, directory)]
 
 
-__all__ = ["CASES", "LABELS", "ResultsKeyError", "check_results", "num", "pct", "write_atomic", "write_report"]
+__all__ = ["CASES", "LABELS", "ResultsKeyError", "check_results", "num", "pct", "write_report"]
