@@ -64,7 +64,8 @@ def aero_surface(case, model):
 
 def aero_config(case):
     """The static `AeroConfig` of a case with [flight] (trimmed when it has a weight)."""
-    return AeroConfig(case.aero.symmetric, case.aero.wake_length, case.flight.weight > 0.0, staged=staged(case))
+    return AeroConfig(case.aero.symmetric, case.aero.wake_length, case.flight.weight > 0.0, staged=staged(case),
+                      induced_drag_load=case.aero.induced_drag_load)
 
 
 def problem_topology(case, model):

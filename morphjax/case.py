@@ -125,6 +125,9 @@ class Aero(_Strict):
     viscous: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.0, 0.0]
     wake_length: Optional[Positive] = None
     reference_area: Optional[Positive] = None
+    induced_drag_load: bool = Field(True, description=(
+        "each panel's Trefftz-plane induced drag (paper eq. 12) acts on the structure along the free stream at "
+        "the panel's quarter chord (paper section 5); false: lift, viscous drag and moment only"))
 
 
 class _Mechanism(_Strict):

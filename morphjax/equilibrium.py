@@ -147,13 +147,15 @@ def solve_structure(topology, beam, loads, options=solver.Options(), staged=Fals
 class AeroConfig:
     """Static settings of the aerodynamic model: mirror image wing, finite wake (None: semi-infinite legs),
     whether alpha is trimmed (an unknown) or prescribed, 2-D strip theory instead of the lattice, and whether
-    the continuation morphs first and loads after (`levels`)."""
+    the continuation morphs first and loads after (`levels`), and whether each panel's induced drag loads the
+    structure (paper section 5, `aero.solve_aero`)."""
 
     symmetric: bool = True
     wake_length: Optional[float] = None
     trim: bool = False
     strip: bool = False
     staged: bool = False
+    induced_drag_load: bool = True
 
 
 class AeroelasticParams(NamedTuple):
@@ -211,7 +213,8 @@ def aeroelastic_residual(topology, config, state, params, lam, tangent=True):
     beam = morphed(params.beam, morph)
     f_int, k_int = internal_forces(topology, beam, params.stiffness, state)
     f_ext, k_ext = external_forces(params.loads, state)
-    settings = dict(symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip)
+    settings = dict(symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip,
+                    induced_drag_load=config.induced_drag_load)
     flight = flight_at(config, params, state, lam)
     if tangent:
         res, stiff = aero.solve_aero_with_stiffness(state.x, state.R, params.surface, flight, **settings)
@@ -280,7 +283,8 @@ def solve_aeroelastic(topology, config, params, options=solver.Options()):
         state = state._replace(alpha=jnp.asarray(params.flight.alpha, dtype=float))
     lam = levels(status.load_level, config.staged)[1]
     result = aero.solve_aero(state.x, state.R, params.surface, flight_at(config, params, state, lam),
-                             symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip)
+                             symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip,
+                             induced_drag_load=config.induced_drag_load)
     f_ext, _ = external_forces(params.loads, state)
     loads = jnp.concatenate([result.force, result.moment], -1) + lam * f_ext.reshape(-1, 6)
     return AeroelasticSolution(state, status, root_reaction(state.x, loads), result)
@@ -298,7 +302,8 @@ def divergence_dynamic_pressure(topology, config, params):
     _, k = internal_forces(topology, params.beam, params.stiffness, state)
     unit = params.flight._replace(alpha=jnp.zeros(()), density=2.0 / params.flight.speed**2)
     _, stiff = aero.solve_aero_with_stiffness(state.x, state.R, params.surface, unit, symmetric=config.symmetric,
-                                              wake_length=config.wake_length, strip=config.strip)
+                                              wake_length=config.wake_length, strip=config.strip,
+                                              induced_drag_load=config.induced_drag_load)
     a = stiff.dq.reshape(n, n)[free][:, free]
     mu = jnp.linalg.eigvals(jnp.linalg.solve(k[free][:, free], a))
     real = (jnp.abs(mu.imag) <= 1e-9 * jnp.abs(mu)) & (mu.real > 0)

@@ -314,9 +314,12 @@ def test_loads_preserve_totals_and_moment_about_beam(solve_sym):
     m_nodes = jnp.sum(jnp.cross(x - p0, r.force) + r.moment, 0)
     m_panels = jnp.sum(jnp.cross(r.panel_center - p0, r.panel_force), 0)
     np.testing.assert_allclose(m_nodes, m_panels, rtol=1e-12, atol=1e-9)
-    # viscous drag: cd = C1 + C2 cl^2 on q c |s_p| per panel, along the free stream
+    # viscous drag cd = C1 + C2 cl^2 on q c |s_p| and the Trefftz induced drag of each panel, along the free
+    # stream (paper section 5: the total drag loads the structure)
     d = jnp.array([np.cos(np.radians(4.0)), 0.0, np.sin(np.radians(4.0))])
-    np.testing.assert_allclose(2.0 * r.force.sum(0) @ d, r.viscous_drag, rtol=1e-12)
+    np.testing.assert_allclose(r.panel_force @ d, r.panel_viscous_drag + r.panel_induced_drag, rtol=1e-12)
+    np.testing.assert_allclose(2.0 * r.force.sum(0) @ d, r.drag, rtol=1e-12)
+    assert float(r.induced_drag) > 0.1 * float(r.viscous_drag)  # both parts are seen
     area_p = r.panel_lift / (r.dynamic_pressure * r.panel_cl)
     cdv = 2 * jnp.sum(area_p * (0.01 + 0.03 * r.panel_cl**2)) / s.reference_area
     np.testing.assert_allclose(r.CDv, cdv, rtol=1e-12)
@@ -495,7 +498,7 @@ def load_jacobians(request):
     symmetric, wake_length, hinge = _CASES[request.param]
     loads, q0, f, jq, ja, res, st = _stiffness_and_jacfwd(hinge, symmetric=symmetric, wake_length=wake_length)
     return dict(loads=loads, q0=q0, alpha=f.alpha, jq=jq, ja=ja, res=res, st=st,
-                plain=loads(q0, f.alpha))
+                plain=loads(q0, f.alpha), case=(hinge, dict(symmetric=symmetric, wake_length=wake_length)))
 
 
 def test_stiffness_equals_jacfwd(load_jacobians):
@@ -506,6 +509,33 @@ def test_stiffness_equals_jacfwd(load_jacobians):
     np.testing.assert_allclose(st.dalpha, ja, rtol=0, atol=1e-10 * float(jnp.abs(ja).max()))
     loads = jnp.concatenate([c["res"].force, c["res"].moment], -1)
     np.testing.assert_allclose(loads, c["plain"], rtol=1e-12, atol=1e-12)
+
+
+def test_induced_drag_load_and_its_stiffness(load_jacobians):
+    """The induced-drag part of the loads (default on minus ``induced_drag_load=False``) lies along the free
+    stream, sums to the Trefftz drag and leaves the lift alone; its stiffness (on minus off) equals the same
+    difference of jax.jacfwd to 1e-9 of its own largest entry, per block (dq and dalpha).
+
+    Measured: the term is 96 N/m (dq) and 129 N/rad (dalpha) against 1510 for the whole stiffness (mirror,
+    hinge), and matches jacfwd to 2e-15 of itself. Mutations of ``_induced_drag_with_jacobian``, error over
+    the term's largest entry: per-pair geometry terms dropped (d_te = 0) 0.70 (dq); the own-panel part of
+    d_te dropped 0.19 (dq); d_gamma dropped 0.59 (dq), 1.0 (dalpha); the alpha term dropped 3.7e-4
+    (dalpha): each fails here."""
+    c = load_jacobians
+    hinge, kw = c["case"]
+    _, _, f, jq_off, ja_off, res_off, st_off = _stiffness_and_jacfwd(hinge, induced_drag_load=False, **kw)
+    res = c["res"]
+    d = jnp.array([jnp.cos(f.alpha), 0.0, jnp.sin(f.alpha)])
+    extra = res.force - res_off.force
+    np.testing.assert_allclose(extra - (extra @ d)[:, None] * d, 0.0, atol=1e-12 * float(jnp.abs(extra).max()))
+    np.testing.assert_allclose(jnp.sum(extra @ d), jnp.sum(res.panel_induced_drag), rtol=1e-12)
+    np.testing.assert_allclose(res.lift, res_off.lift, rtol=1e-13)
+    np.testing.assert_allclose(res_off.force.sum(0) @ d, jnp.sum(res_off.panel_viscous_drag), rtol=1e-12)
+    for fast, exact in ((c["st"].dq - st_off.dq, c["jq"] - jq_off), (c["st"].dalpha - st_off.dalpha,
+                                                                      c["ja"] - ja_off)):
+        scale = float(jnp.abs(exact).max())
+        assert scale > 1e-3 * float(jnp.abs(c["jq"]).max())  # a term of its own size, not round-off
+        np.testing.assert_allclose(fast, exact, rtol=0, atol=1e-9 * scale)
 
 
 def test_load_jacobian_matches_finite_differences(load_jacobians):

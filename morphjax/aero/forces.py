@@ -6,9 +6,17 @@ Per panel (bound vortex s = QC_b - QC_a, circulation Gamma, mean chord c, free s
   section 1); its magnitude is the panel lift ``L = rho V Gamma |s_p|`` with ``s_p = s - (s . d) d`` the
   projection of the bound vortex on the Trefftz plane.
 - local lift coefficient ``cl = L / (q c |s_p|) = 2 Gamma / (V c)``,
-- viscous drag ``D_v = q c |s_p| (C1 + C2 cl^2)`` along d (eq. 13), acting on the structure too.
+- viscous drag ``D_v = q c |s_p| (C1 + C2 cl^2)`` along d (eq. 13), acting on the structure too,
+- induced drag ``D_i`` along d, the panel's own Trefftz-plane contribution of eq. 12 (below), acting on the
+  structure too unless switched off (``[aero] induced_drag_load``).
 
-Both act on the quarter-chord line; since the circulation is constant along the bound vortex, each end
+Paper section 5 builds the aerodynamic force vector from "the lifting force, the total drag and the
+aerodynamic moment" per panel; the Kutta–Joukowski force with the free-stream velocity (eq. 11) has no
+component along d, so the induced drag is not in it, and the panel's drag on the structure is
+D_v + D_i with D_i of eq. 12 for that panel (its trailing-vortex trace, the induced velocity of the whole
+wake and of the image). Both drags lie along d, normal to the lift direction, so the lift is unchanged.
+
+All act on the quarter-chord line; since the circulation is constant along the bound vortex, each end
 takes half the panel force, applied at its quarter-chord point. The nodal moment is then the moment
 about the node, ``(QC_end - x_end) x F / 2 = (1/4 - axis) c_end x F / 2``: the aerodynamic moment about
 the beam reference line (eq. 14). Total force and moment about any point are preserved exactly.
@@ -16,9 +24,12 @@ the beam reference line (eq. 14). Total force and moment about any point are pre
 The induced drag comes from the Trefftz plane (eq. 12): the free legs of every horseshoe (and of its
 mirror image) become two-dimensional point vortices at the traces of the trailing-edge points; each
 panel's wake trace is the segment between them, with length |t|, normal d x t / |t| and its midpoint
-as control point: ``D_i = -(rho/2) Gamma_i (w_i . n_i) |t_i|``. Valid for non-planar and folded wakes.
+as control point: ``D_i = -(rho/2) Gamma_i (w_i . n_i) |t_i|``, ``w_i = sum_j Gamma_j w_ij``, so
+``D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j`` with ``phi_ij = (d x t_i) . w_ij`` (``trefftz_pair``).
+Valid for non-planar and folded wakes.
 """
 
+import jax
 import jax.numpy as jnp
 
 from morphjax.aero.biot_savart import line_vortex_2d
@@ -39,11 +50,12 @@ def stream_directions(alpha):
     return jnp.stack([ca, z, sa]), jnp.stack([-sa, z, ca])
 
 
-def panel_end_loads(gamma, x_end, c_end, axis_end, chord_len, alpha, speed, density, viscous):
-    """Loads that one panel puts on its two element ends, and its force quantities (eqs. 11, 13, 14).
+def panel_end_loads(gamma, x_end, c_end, axis_end, chord_len, alpha, speed, density, viscous, induced=0.0):
+    """Loads that one panel puts on its two element ends, and its force quantities (eqs. 11–14).
 
     gamma: () m^2/s; x_end: (2, 3) m; c_end: (2, 3) m deformed chords; axis_end: (2,); chord_len: () m;
-    alpha: () rad; speed: () m/s; density: () kg/m^3; viscous: (2,) C1, C2.
+    alpha: () rad; speed: () m/s; density: () kg/m^3; viscous: (2,) C1, C2; induced: () N, the panel's
+    induced drag (eq. 12) that acts on the structure along d (0: none).
     Returns (loads (2, 6) [force N, moment about the node N m] per end,
              (force (3,) N, lift () N, cl (), viscous drag () N)).
     """
@@ -54,7 +66,7 @@ def panel_end_loads(gamma, x_end, c_end, axis_end, chord_len, alpha, speed, dens
     q = 0.5 * density * speed**2
     cl = 2.0 * gamma / (speed * chord_len)
     drag_v = q * chord_len * sp * (viscous[0] + viscous[1] * cl**2)
-    force = density * gamma * speed * jnp.cross(d, s) + drag_v * d
+    force = density * gamma * speed * jnp.cross(d, s) + (drag_v + induced) * d
     half = jnp.broadcast_to(0.5 * force, (2, 3))
     moment = jnp.cross(qc - x_end, half)
     lift = density * speed * gamma * sp
@@ -67,25 +79,37 @@ def scatter_to_nodes(end_values, elements, n_nodes):
     return out.at[elements[:, 0]].add(end_values[:, 0]).at[elements[:, 1]].add(end_values[:, 1])
 
 
+def trefftz_pair(te_i, te_j, d, *, symmetric=False):
+    """phi_ij = (d x t_i) . w_ij of eq. 12: the wake trace of panel i (trailing-edge points te_i, projected
+    on the Trefftz plane, t_i = TE_b - TE_a) times the velocity at its midpoint induced by the two trailing
+    vortices of panel j of unit circulation (+1 along d at TE_b, -1 at TE_a; with ``symmetric`` also the
+    image, opposite signs), so that D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j.
+
+    te_i, te_j: (2, 3) m [TE_a, TE_b] in the lattice coordinates; d: (3,) unit free stream. Returns () m/m.
+    """
+    a = te_i - (te_i @ d)[:, None] * d
+    b = te_j - (te_j @ d)[:, None] * d
+    pts = jnp.stack([b[1], b[0]])
+    sgn = jnp.array([1.0, -1.0])
+    if symmetric:
+        pts = jnp.concatenate([pts, pts * MIRROR])
+        sgn = jnp.concatenate([sgn, -sgn])
+    w = line_vortex_2d(0.5 * (a[0] + a[1])[:, None], pts.T, d[:, None]) @ sgn
+    return jnp.cross(d, a[1] - a[0]) @ w
+
+
+def trefftz_matrix(te, d, *, symmetric=False):
+    """phi (n_el, n_el) of ``trefftz_pair`` for all pairs; te: (n_el, 2, 3) m; d: (3,)."""
+    pair = jax.vmap(jax.vmap(lambda a, b: trefftz_pair(a, b, d, symmetric=symmetric), (None, 0)), (0, None))
+    return pair(te, te)
+
+
 def trefftz_drag(gamma, te, d, density, *, symmetric=False):
-    """Induced drag of each panel from a Trefftz-plane analysis (eq. 12), modelled half only.
+    """Induced drag of each panel from a Trefftz-plane analysis (eq. 12), modelled half only:
+    D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j (``trefftz_pair``).
 
     gamma: (n_el,) m^2/s; te: (n_el, 2, 3) m trailing-edge points (the free-leg starts, in the lattice
     coordinates); d: (3,) unit free stream; density: () kg/m^3. With ``symmetric`` the mirror image wake
     induces velocity too (the whole-aircraft drag is then twice the sum). Returns (n_el,) N.
     """
-    te = te - jnp.einsum("eki,i->ek", te, d)[..., None] * d  # project onto the Trefftz plane
-    t = te[:, 1] - te[:, 0]
-    length = _safe_norm(t)
-    normal = jnp.cross(d, t) / jnp.where(length > 0.0, length, 1.0)[:, None]
-    mid = 0.5 * (te[:, 0] + te[:, 1])
-    # trailing vortices: +Gamma along d at TE_b, -Gamma at TE_a; the image has the opposite signs
-    pts = jnp.stack([te[:, 1], te[:, 0]], 1)  # (n_el, 2, 3)
-    sgn = jnp.array([1.0, -1.0])
-    if symmetric:
-        pts = jnp.concatenate([pts, pts * MIRROR], axis=1)
-        sgn = jnp.concatenate([sgn, -sgn])
-    k = pts.shape[1]
-    vel = line_vortex_2d(mid.T[:, :, None], pts.reshape(-1, 3).T[:, None, :], d[:, None, None])
-    w = jnp.einsum("xijk,k,j->ix", vel.reshape(3, mid.shape[0], -1, k), sgn, gamma)
-    return -0.5 * density * gamma * jnp.sum(w * normal, axis=-1) * length
+    return -0.5 * density * gamma * (trefftz_matrix(te, d, symmetric=symmetric) @ gamma)

@@ -19,6 +19,17 @@ end loads on its own circulation, nodes and alpha. So the Jacobian is assembled 
 instead of pushing 6 n_nodes + 1 tangents through the whole influence matrix as a global jacfwd does
 (about 20x faster at 20 panels per side, benchmarks/results/aero.md).
 
+Induced drag on the structure (eq. 12, ``forces``): D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j with
+phi_ij = phi(TE_i, TE_j, d) (``trefftz_pair``) depends on the circulation, on the trailing-edge points of
+panels i and j and on alpha (through d), so
+
+    dD_i/dGamma_m = -(rho/2) (delta_im sum_j phi_ij Gamma_j + Gamma_i phi_im),
+    dD_i/dTE_m    = -(rho/2) Gamma_i (delta_im sum_j Gamma_j d1phi_ij + Gamma_m d2phi_im),
+    dD_i/dd       = -(rho/2) Gamma_i sum_j Gamma_j d3phi_ij,
+
+with the per-pair gradients d1, d2, d3 from one jacfwd of ``trefftz_pair`` per pair (15 tangents) and the
+trailing-edge Jacobians of the panel geometry above; D_i enters the end loads as one more local input.
+
 Strip theory (``strip=True``): the influence matrix is diagonal, so each circulation is a function of its
 own panel alone, Gamma_k = -V d(alpha) . n_k / a_kk (``strip_influence``); its local Jacobian w.r.t. the
 panel's 12 end perturbations and alpha is a jacfwd per panel (13 tangents), scattered onto the nodes,
@@ -33,7 +44,7 @@ import jax.numpy as jnp
 from jax.scipy.linalg import lu_factor, lu_solve
 
 from morphjax.aero.biot_savart import segment_influence, semi_infinite_influence
-from morphjax.aero.forces import panel_end_loads, stream_directions
+from morphjax.aero.forces import panel_end_loads, stream_directions, trefftz_pair
 from morphjax.aero.geometry import MIRROR, chord_lengths, panel_from_ends
 from morphjax.aero.weissinger import (
     _finish,
@@ -165,31 +176,66 @@ def _lattice_circulation(x_end, c_end, axis, chord, flight, beta, d, e_lift, el,
     dr_q = dr_q.at[:, el[:, 0]].add(dr[:, :, 0]).at[:, el[:, 1]].add(dr[:, :, 1])
     dr_alpha = (dr_d + flight.speed * normal) @ e_lift  # dd/dalpha = e_lift
     rhs = jnp.concatenate([dr_q.reshape(n_el, 6 * n_nodes), dr_alpha[:, None]], axis=1)
-    return gamma, -lu_solve(lu, rhs)  # (n_el,), (n_el, 6 n_nodes + 1)
+    te = jnp.array([0, 3])
+    # (n_el,), (n_el, 6 n_nodes + 1), trailing edges (n_el, 2, 3) and their Jacobians (n_el, 2, 3, 2, 6)
+    return gamma, -lu_solve(lu, rhs), corners[:, te], j_c[:, te]
 
 
-def _loads_with_stiffness(gamma, dgamma, x_end, c_end, chord, surface, flight, beta, d, e_lift, n_nodes,
-                          symmetric, strip):
-    """``AeroResult`` and ``AeroStiffness`` from the circulation and its Jacobian dgamma (n_el, 6 n + 1)."""
+def _induced_drag_with_jacobian(gamma, dgamma, te, j_te, d, e_lift, density, el, n_nodes, symmetric):
+    """Panel induced drag D (n_el,) N (eq. 12) and its exact Jacobian (n_el, 6 n_nodes + 1) w.r.t. (q, alpha).
+
+    gamma, dgamma: circulation and its Jacobian; te (n_el, 2, 3), j_te (n_el, 2, 3, 2, 6): stretched
+    trailing-edge points and their Jacobians w.r.t. each panel's end perturbations (module docstring).
+    """
+    n_el = el.shape[0]
+
+    def pair(a, b):
+        f = lambda a, b, u: trefftz_pair(a, b, u, symmetric=symmetric)  # noqa: E731
+        return (f(a, b, d),) + jax.jacfwd(f, argnums=(0, 1, 2))(a, b, d)
+
+    phi, g1, g2, g3 = jax.vmap(jax.vmap(pair, (None, 0)), (0, None))(te, te)  # (n,n), (n,n,2,3) x2, (n,n,3)
+    c = -0.5 * density
+    w = phi @ gamma
+    drag = c * gamma * w
+    d_gamma = c * (jnp.diag(w) + gamma[:, None] * phi)
+    d_te = c * gamma[:, None, None, None] * gamma[None, :, None, None] * g2
+    own = c * gamma[:, None, None] * jnp.einsum("ijkx,j->ikx", g1, gamma)
+    d_te = d_te.at[jnp.arange(n_el), jnp.arange(n_el)].add(own)
+    d_local = jnp.einsum("imkx,mkxel->imel", d_te, j_te)  # (n_el, n_el, 2, 6): panel m's end perturbations
+    d_q = jnp.zeros((n_el, n_nodes, 6), te.dtype)
+    d_q = d_q.at[:, el[:, 0]].add(d_local[:, :, 0]).at[:, el[:, 1]].add(d_local[:, :, 1])
+    d_alpha = c * gamma * (jnp.einsum("ijx,j->ix", g3, gamma) @ e_lift)  # dd/dalpha = e_lift
+    direct = jnp.concatenate([d_q.reshape(n_el, 6 * n_nodes), d_alpha[:, None]], axis=1)
+    return drag, d_gamma @ dgamma + direct
+
+
+def _loads_with_stiffness(gamma, dgamma, drag, ddrag, x_end, c_end, chord, surface, flight, beta, d, e_lift,
+                          n_nodes, symmetric, strip, induced_drag_load):
+    """``AeroResult`` and ``AeroStiffness`` from the circulation and its Jacobian dgamma (n_el, 6 n + 1), and
+    the induced drag on the structure and its Jacobian (None: no induced-drag load)."""
     el = surface.elements
     dtype = x_end.dtype
     zero = jnp.zeros((2, 6), dtype)
-    # end loads and their local Jacobian w.r.t. (Gamma_k, end perturbations, alpha)
+    # end loads and their local Jacobian w.r.t. (Gamma_k, end perturbations, alpha, induced drag D_k)
     visc = jnp.asarray(flight.viscous)
 
-    def end_loads(g, xe, ce, ax, cl):
-        def f(gk, q, al):
+    def end_loads(g, xe, ce, ax, cl, dk):
+        def f(gk, q, al, di):
             return panel_end_loads(
                 gk, xe + q[:, :3], ce + jnp.cross(q[:, 3:], ce), ax, cl, al,
-                flight.speed, flight.density, visc,
+                flight.speed, flight.density, visc, di,
             )[0]
 
-        return jax.jacfwd(f, argnums=(0, 1, 2))(g, zero, flight.alpha)
+        return jax.jacfwd(f, argnums=(0, 1, 2, 3))(g, zero, flight.alpha, dk)
 
-    l_g, l_q, l_a = jax.vmap(end_loads)(gamma, x_end, c_end, surface.axis, chord)
-    # l_g: (n_el, 2, 6); l_q: (n_el, 2, 6, 2, 6); l_a: (n_el, 2, 6)
+    no_drag = drag is None
+    l_g, l_q, l_a, l_d = jax.vmap(end_loads)(gamma, x_end, c_end, surface.axis, chord,
+                                             jnp.zeros_like(gamma) if no_drag else drag)
+    # l_g, l_d: (n_el, 2, 6); l_q: (n_el, 2, 6, 2, 6); l_a: (n_el, 2, 6)
 
     k_el = jnp.einsum("kea,kn->kean", l_g, dgamma)  # through Gamma: (n_el, 2, 6, 6 n_nodes + 1)
+    if not no_drag:
+        k_el = k_el + jnp.einsum("kea,kn->kean", l_d, ddrag)  # through the induced drag
     full = jnp.zeros((n_nodes, 6, 6 * n_nodes + 1), dtype)
     full = full.at[el[:, 0]].add(k_el[:, 0]).at[el[:, 1]].add(k_el[:, 1])
     stiff = full[:, :, :-1].reshape(n_nodes, 6, n_nodes, 6)
@@ -201,17 +247,19 @@ def _loads_with_stiffness(gamma, dgamma, x_end, c_end, chord, surface, flight, b
 
     geom = jax.vmap(panel_from_ends)(x_end, c_end, surface.axis, chord)
     result = _finish(
-        gamma, x_end, c_end, geom, surface, flight, beta, d, e_lift, n_nodes, symmetric, strip
+        gamma, x_end, c_end, geom, surface, flight, beta, d, e_lift, n_nodes, symmetric, strip, induced_drag_load
     )
     return result, AeroStiffness(stiff, dalpha)
 
 
-def solve_aero_with_stiffness(x, R, surface, flight, *, symmetric=False, wake_length=None, strip=False):
+def solve_aero_with_stiffness(x, R, surface, flight, *, symmetric=False, wake_length=None, strip=False,
+                              induced_drag_load=True):
     """Weissinger solution and the exact aerodynamic stiffness d(nodal loads)/d(q, alpha).
 
-    Same arguments and first result as ``solve_aero`` (``strip=True``: 2-D strip theory, see
-    ``solve_aero``); the second result is an ``AeroStiffness`` (equal to ``jax.jacfwd`` of the nodal
-    loads to round-off, at a fraction of its cost).
+    Same arguments and first result as ``solve_aero`` (``strip=True``: 2-D strip theory;
+    ``induced_drag_load``: the panel induced drag of eq. 12 on the structure; see ``solve_aero``); the
+    second result is an ``AeroStiffness`` (equal to ``jax.jacfwd`` of the nodal loads to round-off, at a
+    fraction of its cost).
     """
     n_nodes = x.shape[0]
     el = surface.elements
@@ -219,13 +267,18 @@ def solve_aero_with_stiffness(x, R, surface, flight, *, symmetric=False, wake_le
     d, e_lift = stream_directions(flight.alpha)
     x_end, c_end = _panels(x, R, surface)
     chord = chord_lengths(surface)
+    drag = ddrag = None  # strip theory: no trailing vorticity, no induced drag
     if strip:
         gamma, dgamma = _strip_circulation(x_end, c_end, surface.axis, chord, flight, beta, el, n_nodes)
     else:
-        gamma, dgamma = _lattice_circulation(
+        gamma, dgamma, te, j_te = _lattice_circulation(
             x_end, c_end, surface.axis, chord, flight, beta, d, e_lift, el, n_nodes,
             _wake(wake_length, beta), symmetric,
         )
+        if induced_drag_load:
+            drag, ddrag = _induced_drag_with_jacobian(gamma, dgamma, te, j_te, d, e_lift, flight.density, el,
+                                                      n_nodes, symmetric)
     return _loads_with_stiffness(
-        gamma, dgamma, x_end, c_end, chord, surface, flight, beta, d, e_lift, n_nodes, symmetric, strip
+        gamma, dgamma, drag, ddrag, x_end, c_end, chord, surface, flight, beta, d, e_lift, n_nodes, symmetric,
+        strip, induced_drag_load,
     )

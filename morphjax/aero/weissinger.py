@@ -84,8 +84,8 @@ class AeroResult(NamedTuple):
     and coefficients are whole-aircraft (both wings when symmetric), on ``Surface.reference_area``.
 
     gamma: (n_el,) m^2/s circulation; force, moment: (n_nodes, 3) N, N m nodal loads (moments about the
-    nodes; Kutta–Joukowski + viscous drag; the Trefftz induced drag is not a surface load);
-    panel_force: (n_el, 3) N; panel_lift: (n_el,) N (eq. 11); panel_cl: (n_el,);
+    nodes; Kutta–Joukowski + viscous drag + the Trefftz induced drag unless ``induced_drag_load=False``);
+    panel_force: (n_el, 3) N, the same per panel; panel_lift: (n_el,) N (eq. 11); panel_cl: (n_el,);
     panel_induced_drag: (n_el,) N (eq. 12); panel_viscous_drag: (n_el,) N; panel_center: (n_el, 3) m
     bound-vortex midpoints; lift, side_force, induced_drag, viscous_drag, drag: () N;
     CL, CDi, CDv, CD: (); area: () m^2; dynamic_pressure: () Pa.
@@ -219,24 +219,26 @@ def _panels(x, R, surface, dq=None):
 
 
 def _finish(gamma, x_end, c_end, geom, surface, flight, beta, d, e_lift, n_nodes, symmetric,
-            strip=False):
-    """Loads, Trefftz drag, totals and coefficients from the circulation.
+            strip=False, induced_drag_load=True):
+    """Trefftz drag, loads, totals and coefficients from the circulation.
 
     Every force is linear in the density: they are evaluated per unit density and scaled, so that the
     coefficients stay defined at zero density (a continuation in dynamic pressure starts there). With
-    ``strip`` (static) there is no trailing vorticity and the induced drag is zero.
+    ``strip`` (static) there is no trailing vorticity and the induced drag is zero. With
+    ``induced_drag_load`` (static) each panel's induced drag is part of its load on the structure.
     """
     visc = jnp.asarray(flight.viscous)
     rho = flight.density
-    loads, (pforce, plift, pcl, pdv) = jax.vmap(
-        panel_end_loads, (0, 0, 0, 0, 0, None, None, None, None)
-    )(gamma, x_end, c_end, surface.axis, geom.chord, flight.alpha, flight.speed, 1.0, visc)
-    nodal = rho * scatter_to_nodes(loads, surface.elements, n_nodes)
     if strip:
         pdi = jnp.zeros_like(gamma)
     else:
         _, corners = lattice_points(geom, beta)
         pdi = trefftz_drag(gamma, corners[:, jnp.array([0, 3])], d, 1.0, symmetric=symmetric)
+    loads, (pforce, plift, pcl, pdv) = jax.vmap(
+        panel_end_loads, (0, 0, 0, 0, 0, None, None, None, None, 0)
+    )(gamma, x_end, c_end, surface.axis, geom.chord, flight.alpha, flight.speed, 1.0, visc,
+      pdi if induced_drag_load else jnp.zeros_like(pdi))
+    nodal = rho * scatter_to_nodes(loads, surface.elements, n_nodes)
     k = 2.0 if symmetric else 1.0
     lift = k * jnp.sum(pforce @ e_lift)  # all per unit density from here
     side = 0.0 * lift if symmetric else jnp.sum(pforce[:, 1])
@@ -280,18 +282,20 @@ def _system(geom, flight, beta, d, wake_length, symmetric, strip=False):
     return a, rhs
 
 
-def solve_aero(x, R, surface, flight, *, symmetric=False, wake_length=None, strip=False):
+def solve_aero(x, R, surface, flight, *, symmetric=False, wake_length=None, strip=False, induced_drag_load=True):
     """Weissinger solution on the deformed beam: circulation, nodal loads, forces and coefficients.
 
     Solves eq. 10 on the Prandtl–Glauert-stretched lattice, then eqs. 11–14 (see module docstring).
-    Pure and jittable; ``symmetric``, ``strip`` (bools) and whether ``wake_length`` is None are static.
+    Pure and jittable; ``symmetric``, ``strip``, ``induced_drag_load`` (bools) and whether ``wake_length``
+    is None are static.
 
     x: (n_nodes, 3) m nodal positions, body frame; R: (n_nodes, 3, 3) nodal rotations from the
     undeformed state; surface: ``Surface``; flight: ``Flight``; symmetric: mirror image wing about y = 0;
     wake_length: None (semi-infinite free legs) or m; strip: 2-D strip theory instead of the lattice,
     Gamma_i = -V (d . n_i) / a_ii with the diagonal ``strip_influence`` (cl = 2 pi sin(phi) / beta, zero
-    induced drag; ``wake_length`` and the mirror image are then unused; module docstring). Returns
-    ``AeroResult``.
+    induced drag; ``wake_length`` and the mirror image are then unused; module docstring);
+    induced_drag_load: each panel's induced drag (eq. 12) acts on the structure along d at its quarter
+    chord (paper section 5; ``forces``), else only lift, viscous drag and moment do. Returns ``AeroResult``.
     """
     beta = prandtl_glauert_beta(flight.mach)
     d, e_lift = stream_directions(flight.alpha)
@@ -300,13 +304,14 @@ def solve_aero(x, R, surface, flight, *, symmetric=False, wake_length=None, stri
     a, rhs = _system(geom, flight, beta, d, wake_length, symmetric, strip)
     gamma = rhs / a if strip else jnp.linalg.solve(a, rhs)
     return _finish(gamma, x_end, c_end, geom, surface, flight, beta, d, e_lift, x.shape[0], symmetric,
-                   strip)
+                   strip, induced_drag_load)
 
 
-def nodal_loads(x, R, surface, flight, *, symmetric=False, wake_length=None, strip=False):
+def nodal_loads(x, R, surface, flight, *, symmetric=False, wake_length=None, strip=False, induced_drag_load=True):
     """Nodal aerodynamic loads only: (n_nodes, 6) [force N, moment N m about the node], body frame.
 
     Keywords as ``solve_aero`` (``strip=True``: 2-D strip theory).
     """
-    r = solve_aero(x, R, surface, flight, symmetric=symmetric, wake_length=wake_length, strip=strip)
+    r = solve_aero(x, R, surface, flight, symmetric=symmetric, wake_length=wake_length, strip=strip,
+                   induced_drag_load=induced_drag_load)
     return jnp.concatenate([r.force, r.moment], axis=-1)
