@@ -13,8 +13,9 @@ from scipy.spatial.transform import Rotation
 from morphjax import solver
 from morphjax.api import solve_case
 from morphjax.case import load_case
+from jacobian_blocks import block_errors, dof_sets
 from morphjax.equilibrium import StructureParams, expand, solve_structure, structural_residual
-from morphjax.model import Loads, build_model
+from morphjax.model import Loads, build_model, undeformed_state
 from morphjax.structure.assembly import element_stiffness, update_state
 from morphjax.rotations import skew
 from morphjax.structure.element import force_and_tangent, internal_force, local_stiffness
@@ -161,29 +162,66 @@ def test_rigid_body_motion_gives_zero_internal_force():
     assert np.all(np.isfinite(k))
 
 
-def test_tangent_is_jacfwd_of_residual_and_symmetric_at_equilibrium(cantilever):
-    """The Jacobian equals central finite differences of the residual (1e-6 relative), and at an
-    equilibrium under conservative (dead force) loading it is symmetric."""
+def test_tangent_is_symmetric_at_equilibrium(cantilever):
+    """At an equilibrium under conservative (dead force) loading the tangent is symmetric, block by block
+    (each column of each translation/rotation block against its own largest entry, 1e-8; measured 5e-12);
+    a follower load makes it unsymmetric, so the check can fail."""
     loads = cantilever.loads._replace(force=cantilever.loads.force.at[-1].set([0.8, -0.4, 3.0])
                                       .at[N // 2].set([0.5, 0.2, -1.0]))
     sol = solve(cantilever, loads)
     params = StructureParams(cantilever.beam, element_stiffness(cantilever.beam), loads)
     top = cantilever.topology
-
     residual = jax.jit(lambda s, p: structural_residual(top, False, s, p, 1.0))
+    J = residual(sol.state, params)[1]
+    sets = dof_sets(top.free_dofs)
+    errors = block_errors(J, J.T, sets, sets)
+    assert max(errors.values()) <= 1e-8, errors
+    Jf = residual(sol.state, params._replace(loads=tip_loads(cantilever, (0, 0, 3.0), follower=True)))[1]
+    assert max(block_errors(Jf, Jf.T, sets, sets).values()) > 1e-3
 
-    def residual_after(dz):
-        return residual(update_state(sol.state, expand(top, dz)), params)[0]
 
-    r, J, _ = residual(sol.state, params)
+def folded_near_equilibrium():
+    """The cantilever with a fold hinge (node 12, 25 deg) under a tip force and moment and a mid-span force,
+    near its equilibrium (Newton in load steps of 1/4; a small residual keeps the finite differences clean): (topology, params, state, residual_after(dz), dof sets)."""
+    case = beams.tip_load_case(1.0, elements=N) | {"fold": [{"node": 12, "angle": 25.0}]}
+    model = build_model(load_case(case))
+    top = model.topology
+    loads = model.loads._replace(force=model.loads.force.at[-1].set([0.8, -0.4, 3.0]).at[N // 2].set(
+        [0.5, 0.2, -1.0]), moment=model.loads.moment.at[-1].set([0.3, 0.2, 0.1]))
+    params = StructureParams(model.beam, element_stiffness(model.beam), loads)
+    n_free = top.free_dofs.size
+    residual = jax.jit(lambda s, p, lam: structural_residual(top, False, s, p, lam))
+
+    def after(state, dz):
+        s = update_state(state, expand(top, dz[:n_free]))
+        return s._replace(mu=s.mu + dz[n_free:].reshape(s.mu.shape))
+
+    state = undeformed_state(model.beam)
+    for lam in np.repeat([0.25, 0.5, 0.75, 1.0], 5):
+        r, J, _ = residual(state, params, lam)
+        state = after(state, jnp.linalg.solve(J, -r))
+    sets = dof_sets(top.free_dofs, {"fold": range(state.mu.size)})
+    return top, params, state, lambda dz: residual(after(state, dz), params, 1.0)[0], sets
+
+
+def test_tangent_blocks_equal_finite_differences():
+    """The Jacobian of the structural residual with a fold hinge (free dofs and fold multipliers) equals
+    central finite differences (step 1e-6) per block: force/moment rows x translation/rotation/multiplier
+    columns and the fold-constraint rows, each column against its own largest entry in the block, 1e-6
+    (measured 8e-9). EA = 1e7 makes the largest entry 4e8, so the former check (1e-6 of the
+    largest entry) saw none of the blocks far below it.
+
+    Measured by perturbing the code, largest block error (the former check's error over the largest entry):
+    geometric stiffness G dropped from `force_and_tangent` 0.13 (4.5e-7: it passed); torsion stiffness 1% off
+    in the tangent only 9.6e-3 (1e-9); hinge stiffness H dropped 7.4e-3 (6e-10); constraint rows 1% off on
+    the master rotations 1.0e-2 (2e-10): each now fails."""
+    top, params, state, residual_after, sets = folded_near_equilibrium()
+    J = structural_residual(top, False, state, params, 1.0)[1]
     n = J.shape[0]
     h = 1e-6
     fd = jnp.stack([(residual_after(h * e) - residual_after(-h * e)) / (2 * h) for e in jnp.eye(n)], axis=1)
-    assert jnp.max(jnp.abs(fd - J)) <= 1e-6 * jnp.max(jnp.abs(J))
-    assert jnp.max(jnp.abs(J - J.T)) <= 1e-8 * jnp.max(jnp.abs(J))
-    # a follower load makes it unsymmetric: the check above can fail
-    Jf = residual(sol.state, params._replace(loads=tip_loads(cantilever, (0, 0, 3.0), follower=True)))[1]
-    assert jnp.max(jnp.abs(Jf - Jf.T)) > 1e-3
+    errors = block_errors(J, fd, sets, sets)
+    assert max(errors.values()) <= 1e-6, errors
 
 
 def follower_elastica(p):
