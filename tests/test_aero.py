@@ -199,10 +199,10 @@ def test_analytic_kernel_gradients():
 
 
 def test_avl_trapezoidal_wing(solve_sym):
-    """REFERENCES.md A1 (AVL, 1 x 12 uniform panels per side, S_ref 30): CL within 0.2%, CDi within 2%."""
+    """REFERENCES.md A1 (AVL, 1 x 12 uniform panels per side, S_ref 30): CL within 0.1%, CDi within 2%."""
     x, R, s = avl_wing()
     r = solve_sym(x, R, s, flight(1.0))
-    assert abs(float(r.CL) / 0.24324 - 1.0) < 2e-3, float(r.CL)
+    assert abs(float(r.CL) / 0.24324 - 1.0) < 1e-3, float(r.CL)
     assert abs(float(r.CDi) / 0.00245 - 1.0) < 2e-2, float(r.CDi)
 
 

@@ -14,6 +14,7 @@ from morphjax import solver
 from morphjax.api import aeroelastic_problem, solve_case
 from morphjax.case import load_case, to_toml
 from morphjax.cli import main
+from jacobian_blocks import block_errors, dof_sets
 from morphjax.equilibrium import (aeroelastic_residual, divergence_speed, expand, solve_aeroelastic,
                                   undeformed_state, AeroelasticState)
 from morphjax.model import build_model
@@ -43,14 +44,43 @@ def solve(problem, options=solver.Options(steps=1), **flight):
 
 @pytest.mark.parametrize("alpha,tolerance", [(2.0, 0.03), (4.0, 0.04)])
 def test_E1_hale_tip_against_sharpy(untrimmed, alpha, tolerance):
-    """REFERENCES.md E1, 16 elements: tip (y, z) within 3% (2 deg) and 4% (4 deg) of SHARPy's, and below the
-    linear strip-theory deflection."""
+    """REFERENCES.md E1, 16 elements: tip (y, z) within 3% (2 deg) and 4% (4 deg) of SHARPy's. With the
+    induced drag on the structure (default) measured (15.602, 3.314) and (14.876, 5.496) m: -0.4% and -0.2%
+    in z; without it (``induced_drag_load = false``) (15.608, 3.290) and (14.908, 5.422), -1.1% and -1.6%."""
     sol = solve(untrimmed, alpha=jnp.radians(alpha))
     y, z = np.asarray(sol.state.x[-1, 1:])
     y_ref, z_ref = hale.SHARPY_TIP[alpha]
     assert abs(y - y_ref) <= tolerance * y_ref
     assert abs(z - z_ref) <= tolerance * z_ref
-    assert z < hale.STRIP_TIP_DEFLECTION_2DEG * alpha / 2.0
+
+
+def test_E1_linear_strip_theory(untrimmed):
+    """REFERENCES.md E1: the linear response (one exact Newton step from the undeformed wing) with 2-D strip
+    theory is the linear strip theory of the reference, tip deflection 4.771 m and tip twist 2.069 deg at
+    2 deg: within 0.5% (measured 4.758 m, -0.27%) and 4% (measured 2.005 deg, -3.1%: 16 elements near the
+    torsional divergence amplify the discretisation of the twist)."""
+    topology, config, params = untrimmed
+    linear = linear_solution((topology, replace(config, strip=True), params), 1.0)
+    assert float(linear.x[-1, 2]) == pytest.approx(hale.STRIP_TIP_DEFLECTION_2DEG, rel=5e-3)
+    assert math.degrees(tip_twist(linear)) == pytest.approx(hale.STRIP_TIP_TWIST_2DEG, rel=4e-2)
+
+
+def test_E1_panel_convergence(untrimmed):
+    """REFERENCES.md E1 note: the one-panel lattice converges slowly, and away from SHARPy's tip height, with
+    the panel count: at 8, 16, 32 elements the tip z falls monotonically, each step smaller than the one
+    before (measured 3.411, 3.314, 3.246 m: steps 0.097, 0.067, ratio 1.44; 64 elements 3.208), 16 within
+    1% of SHARPy's 3.326 m and 32 further below it than 16."""
+    tips = {}
+    for elements in (8, 32):
+        case = load_case(hale.case(alpha=2.0, elements=elements))
+        tips[elements] = float(solve(aeroelastic_problem(case, build_model(case))).state.x[-1, 2])
+    tips[16] = float(solve(untrimmed).state.x[-1, 2])
+    z_ref = hale.SHARPY_TIP[2.0][1]
+    step_coarse, step_fine = tips[8] - tips[16], tips[16] - tips[32]
+    assert step_coarse > step_fine > 0, tips
+    assert 1.2 < step_coarse / step_fine < 2.5, tips  # slower than second order (ratio 4)
+    assert abs(tips[16] - z_ref) <= 0.01 * z_ref
+    assert z_ref - tips[32] > abs(z_ref - tips[16])
 
 
 def linear_solution(problem, lam):
@@ -67,13 +97,15 @@ def tip_twist(state):
 
 
 def test_small_load_matches_linear_and_large_load_stiffens(untrimmed):
-    """At 1/100 of the dynamic pressure the nonlinear solution equals the linear one (ratios within 0.5%);
-    at the full load the geometrically nonlinear wing deflects less than the linear one."""
+    """At 1/100 of the dynamic pressure the nonlinear solution equals the linear one: tip deflection ratio
+    within 1e-4 (measured 5e-6), tip twist ratio within 1e-3 (measured 3.5e-4), both below the effect of
+    the aerodynamic stiffness (0.4%), the deflection's also below that of the induced-drag load on the
+    linear solution (1.2e-4); at the full load the geometrically nonlinear wing deflects less than the linear one."""
     topology, config, params = untrimmed
     small = (topology, config, params._replace(flight=params.flight._replace(density=params.flight.density / 100)))
     nonlinear, linear = solve(small).state, linear_solution(small, 1.0)
-    assert float(nonlinear.x[-1, 2] / linear.x[-1, 2]) == pytest.approx(1.0, abs=5e-3)
-    assert tip_twist(nonlinear) / tip_twist(linear) == pytest.approx(1.0, abs=5e-3)
+    assert float(nonlinear.x[-1, 2] / linear.x[-1, 2]) == pytest.approx(1.0, abs=1e-4)
+    assert tip_twist(nonlinear) / tip_twist(linear) == pytest.approx(1.0, abs=1e-3)
     full, full_linear = solve(untrimmed).state, linear_solution(untrimmed, 1.0)
     ratio_small = float(nonlinear.x[-1, 2] / linear.x[-1, 2])
     ratio_full = float(full.x[-1, 2] / full_linear.x[-1, 2])
@@ -81,8 +113,18 @@ def test_small_load_matches_linear_and_large_load_stiffens(untrimmed):
 
 
 def test_jacobian_is_exact_and_newton_quadratic(trimmed):
-    """The Jacobian of the trimmed residual equals central finite differences (1e-6 relative); from a
-    perturbed equilibrium, Newton's residuals fall quadratically."""
+    """The Jacobian of the trimmed residual at the equilibrium equals central finite differences per block,
+    each column against its own largest entry in the block: force/moment rows x translation/rotation/alpha
+    columns to 1e-7 (measured 9e-10); the aerodynamic part alone (J minus J at zero density, against the
+    same difference of finite differences) to 1e-5 (measured 4e-7); the trim row against its own block's
+    largest entry, 1e-7 (measured 2e-9). EA = 1e9 puts 1e3 into 1e-6 of the largest entry (the
+    former check), more than whole aerodynamic blocks.
+
+    Measured by perturbing the code, largest error (full / aerodynamic part; the former check's error):
+    aerodynamic stiffness dropped 1.0e-4 / 1.0 (3e-8: it passed); alpha column dropped 1.0 (8e-8);
+    de_l term of d lift / d alpha dropped 2e-4 (7e-10); d lift / d q 1% off 1e-2 (2e-9); the induced-drag
+    stiffness dropped (``_loads_with_stiffness``) 1.7e-2 / 5.9e-2 (1.4e-9): each now fails.
+    From a perturbed equilibrium, Newton's residuals fall quadratically."""
     topology, config, params = trimmed
     sol = solve(trimmed)
     residual = jax.jit(partial(aeroelastic_residual, topology, config))
@@ -92,13 +134,21 @@ def test_jacobian_is_exact_and_newton_quadratic(trimmed):
         s = update_state(state, expand(topology, dz[:n_free]))
         return s._replace(alpha=state.alpha + dz[n_free])
 
-    rng = np.random.default_rng(0)
-    state = perturbed(sol.state, jnp.asarray(1e-2 * rng.normal(size=n_free + 1)))
-    r, J, _ = residual(state, params, 1.0)
-    h = 1e-6
-    fd = jnp.stack([(residual(perturbed(state, h * e), params, 1.0)[0] -
-                     residual(perturbed(state, -h * e), params, 1.0)[0]) / (2 * h) for e in jnp.eye(n_free + 1)], 1)
-    assert jnp.max(jnp.abs(fd - J)) <= 1e-6 * jnp.max(jnp.abs(J))
+    def jacobians(p, h=1e-6):
+        fd = jnp.stack([(residual(perturbed(sol.state, h * e), p, 1.0)[0] -
+                         residual(perturbed(sol.state, -h * e), p, 1.0)[0]) / (2 * h) for e in jnp.eye(n_free + 1)], 1)
+        return residual(sol.state, p, 1.0)[1], fd
+
+    J, fd = jacobians(params)
+    J0, fd0 = jacobians(params._replace(flight=params.flight._replace(density=0.0 * params.flight.density)))
+    cols = dof_sets(topology.free_dofs, {"alpha": [0]})
+    rows = {"translation": cols["translation"], "rotation": cols["rotation"]}
+    trim = {"trim": cols["alpha"]}
+    full, aero = block_errors(J, fd, rows, cols), block_errors(J - J0, fd - fd0, rows, cols)
+    assert max(full.values()) <= 1e-7, full
+    assert max(aero.values()) <= 1e-5, aero
+    trim_errors = block_errors(J, fd, trim, cols, floor=1.0)
+    assert max(trim_errors.values()) <= 1e-7, trim_errors
 
     # Newton at the full load from the equilibrium at 97% of it: the residual history
     state = solve_aeroelastic(topology, config, params._replace(target_lift=0.97 * params.target_lift,
@@ -111,7 +161,7 @@ def test_jacobian_is_exact_and_newton_quadratic(trimmed):
         steps.append(float(jnp.max(jnp.abs(dz))))
         state = perturbed(state, dz)
     d = np.array(steps)
-    print("Newton increments", d)  # measured: 0.11, 4.5e-4, 8.6e-5, 3.6e-9, 6e-13, 1e-15 (round-off)
+    print("Newton increments", d)  # measured: 0.11, 4.6e-4, 9.2e-5, 4.6e-9, 9e-13, 2e-15 (round-off)
     close = [k for k in range(len(d) - 1) if 1e-8 < d[k] < 1e-4]
     assert close, d
     for k in close:

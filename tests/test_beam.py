@@ -164,8 +164,8 @@ def test_rigid_body_motion_gives_zero_internal_force():
 
 def test_tangent_is_symmetric_at_equilibrium(cantilever):
     """At an equilibrium under conservative (dead force) loading the tangent is symmetric, block by block
-    (each column of each translation/rotation block against its own largest entry, 1e-8; measured 5e-12);
-    a follower load makes it unsymmetric, so the check can fail."""
+    (each column of each translation/rotation block against its own largest entry, 1e-8; measured 3e-15);
+    a follower load makes it unsymmetric (measured 2e-3), so the check can fail."""
     loads = cantilever.loads._replace(force=cantilever.loads.force.at[-1].set([0.8, -0.4, 3.0])
                                       .at[N // 2].set([0.5, 0.2, -1.0]))
     sol = solve(cantilever, loads)
