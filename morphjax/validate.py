@@ -96,8 +96,14 @@ def hale_cases(outdir):
                  _row(name, "tip z (m) vs SHARPy", x[-1, 2], z_ref, tol)]
         curves.append((f"{alpha:g} deg (morphjax)", x[:, 1], [x[:, 2], _twist_along_span(r, model)], {}))
         curves.append((f"{alpha:g} deg (SHARPy tip)", [y_ref], [[z_ref], None], {"marker": "o", "color": "k"}))
-    rows.append(_row("E1 2 deg", "tip z / linear strip theory (must be < 1)", rows[1]["computed"] /
-                     hale.STRIP_TIP_DEFLECTION_2DEG, 0.6895, 0.5))
+    case = load_case(hale.case(2.0))
+    topology, config, params = aeroelastic_problem(case, build_model(case))
+    _, linear = linear_response(topology, replace(config, strip=True), params)
+    twist = math.degrees(float(pitch(linear.R[-1] @ jnp.array([1.0, 0.0, 0.0]))))
+    rows += [_row("E1 2 deg, linear strip theory (same code)", "tip z (m)", float(linear.x[-1, 2]),
+                  hale.STRIP_TIP_DEFLECTION_2DEG, 5e-3),
+             _row("E1 2 deg, linear strip theory (same code)", "tip twist (deg)", twist, hale.STRIP_TIP_TWIST_2DEG,
+                  4e-2)]
     spanwise(curves, outdir / "E1_hale_span.png", "HALE wing, 25 m/s (paper Fig. 5)",
              ["vertical displacement (m)", "elastic twist (deg)"])
 

@@ -265,3 +265,17 @@ def test_rigid_wing_path_through_the_cli(tmp_path):
 
     trimmed = solve_case(case | {"flight": case["flight"] | {"weight": 150.0}})
     assert trimmed["aero"]["lift"] == pytest.approx(150.0, rel=1e-10)
+
+
+def test_induced_drag_load_switch_reaches_the_config():
+    """`[aero] induced_drag_load` (default true, paper section 5) sets the static AeroConfig field; a wrong
+    type is refused naming the key. (Off, the HALE numbers are those before the induced drag loaded the
+    structure: test_E1_hale_tip_against_sharpy.)"""
+    from morphjax.api import aero_config
+    from morphjax.case import CaseError
+
+    assert aero_config(load_case(hale.case(alpha=2.0))).induced_drag_load is True
+    off = hale.case(alpha=2.0) | {"aero": {"symmetric": True, "induced_drag_load": False}}
+    assert aero_config(load_case(off)).induced_drag_load is False
+    with pytest.raises(CaseError, match="induced_drag_load"):
+        load_case(off | {"aero": {"induced_drag_load": [1.0]}})
