@@ -182,7 +182,8 @@ def test_tangent_is_symmetric_at_equilibrium(cantilever):
 
 def folded_near_equilibrium():
     """The cantilever with a fold hinge (node 12, 25 deg) under a tip force and moment and a mid-span force,
-    near its equilibrium (Newton in load steps of 1/4; a small residual keeps the finite differences clean): (topology, params, state, residual_after(dz), dof sets)."""
+    near its equilibrium (Newton in load steps of 1/4; a small residual keeps the finite differences clean):
+    (topology, params, state, residual_after(dz), dof sets)."""
     case = beams.tip_load_case(1.0, elements=N) | {"fold": [{"node": 12, "angle": 25.0}]}
     model = build_model(load_case(case))
     top = model.topology

@@ -25,14 +25,13 @@ The induced drag comes from the Trefftz plane (eq. 12): the free legs of every h
 mirror image) become two-dimensional point vortices at the traces of the trailing-edge points; each
 panel's wake trace is the segment between them, with length |t|, normal d x t / |t| and its midpoint
 as control point: ``D_i = -(rho/2) Gamma_i (w_i . n_i) |t_i|``, ``w_i = sum_j Gamma_j w_ij``, so
-``D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j`` with ``phi_ij = (d x t_i) . w_ij`` (``trefftz_pair``).
+``D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j`` with ``phi_ij = (d x t_i) . w_ij`` (``trefftz_influence``).
 Valid for non-planar and folded wakes.
 """
 
-import jax
 import jax.numpy as jnp
 
-from morphjax.aero.biot_savart import line_vortex_2d
+from morphjax.aero.biot_savart import _TINY_2D
 from morphjax.aero.geometry import MIRROR
 
 
@@ -79,37 +78,56 @@ def scatter_to_nodes(end_values, elements, n_nodes):
     return out.at[elements[:, 0]].add(end_values[:, 0]).at[elements[:, 1]].add(end_values[:, 1])
 
 
-def trefftz_pair(te_i, te_j, d, *, symmetric=False):
-    """phi_ij = (d x t_i) . w_ij of eq. 12: the wake trace of panel i (trailing-edge points te_i, projected
-    on the Trefftz plane, t_i = TE_b - TE_a) times the velocity at its midpoint induced by the two trailing
+def trefftz_influence(te, d, *, symmetric=False, gradients=False):
+    """phi_ij of eq. 12 (D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j) and, optionally, its exact gradients.
+
+    Panel i's wake trace t_i = TE_b - TE_a, projected on the Trefftz plane, with midpoint m_i; the trailing
     vortices of panel j of unit circulation (+1 along d at TE_b, -1 at TE_a; with ``symmetric`` also the
-    image, opposite signs), so that D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j.
+    image, opposite signs) induce w_ij = sum_k s_k d x rho_k / (2 pi |rho_k|^2), rho_k = m_i - P_k projected
+    (``line_vortex_2d``), so phi_ij = (d x t_i) . w_ij = sum_k s_k (t_i . rho_k) / (2 pi |rho_k|^2). With
+    raw points, t . rho = T . R - (T . d)(R . d) and |rho|^2 = R . R - (R . d)^2 (T, R unprojected), whose
+    derivatives are closed-form. A point within ``_TINY_2D`` of a vortex gets nothing from it.
 
-    te_i, te_j: (2, 3) m [TE_a, TE_b] in the lattice coordinates; d: (3,) unit free stream. Returns () m/m.
+    te: (n_el, 2, 3) m [TE_a, TE_b] in the lattice coordinates; d: (3,) unit free stream. Returns phi
+    (n_el, n_el), and with ``gradients`` also d phi_ij / d te_i (n, n, 2, 3), d phi_ij / d te_j (n, n, 2, 3)
+    and d phi_ij / d d (n, n, 3), 1/m or 1.
     """
-    a = te_i - (te_i @ d)[:, None] * d
-    b = te_j - (te_j @ d)[:, None] * d
-    pts = jnp.stack([b[1], b[0]])
-    sgn = jnp.array([1.0, -1.0])
+    ends, signs, mirror = [1, 0], [1.0, -1.0], [False, False]
     if symmetric:
-        pts = jnp.concatenate([pts, pts * MIRROR])
-        sgn = jnp.concatenate([sgn, -sgn])
-    w = line_vortex_2d(0.5 * (a[0] + a[1])[:, None], pts.T, d[:, None]) @ sgn
-    return jnp.cross(d, a[1] - a[0]) @ w
-
-
-def trefftz_matrix(te, d, *, symmetric=False):
-    """phi (n_el, n_el) of ``trefftz_pair`` for all pairs; te: (n_el, 2, 3) m; d: (3,)."""
-    pair = jax.vmap(jax.vmap(lambda a, b: trefftz_pair(a, b, d, symmetric=symmetric), (None, 0)), (0, None))
-    return pair(te, te)
+        ends, signs, mirror = ends + ends, signs + [-1.0, 1.0], mirror + [True, True]
+    sgn = jnp.array(signs)
+    flip = jnp.stack([MIRROR if m else jnp.ones(3) for m in mirror])  # (k, 3)
+    T = te[:, 1] - te[:, 0]
+    R = 0.5 * (te[:, 0] + te[:, 1])[:, None, None] - te[None, :, jnp.array(ends)] * flip  # (i, j, k, 3)
+    Td, Rd = T @ d, R @ d
+    u = jnp.einsum("ix,ijkx->ijk", T, R) - Td[:, None, None] * Rd
+    r2 = jnp.sum(R * R, -1) - Rd**2
+    on = r2 <= _TINY_2D
+    inv = jnp.where(on, 0.0, 1.0 / jnp.where(on, 1.0, r2)) / (2.0 * jnp.pi)  # 1 / (2 pi |rho|^2)
+    phi = jnp.einsum("ijk,k->ij", u * inv, sgn)
+    if not gradients:
+        return phi
+    rho = R - Rd[..., None] * d
+    t = T - Td[:, None] * d
+    g_t = jnp.einsum("ijkx,k->ijx", rho * inv[..., None], sgn)  # d phi / dT
+    both = 2.0 * jnp.pi * inv  # 1 / |rho|^2
+    g_r = (t[:, None, None] - 2.0 * (u * both)[..., None] * rho) * (inv * sgn)[..., None]  # d phi / dR per k
+    g_d = jnp.einsum("ijkx,k->ijx", ((-Rd[..., None] * T[:, None, None] - Td[:, None, None, None] * R)
+                                     + 2.0 * (u * Rd * both)[..., None] * R) * inv[..., None], sgn)
+    g_rs = jnp.sum(g_r, axis=2)
+    g_i = jnp.stack([0.5 * g_rs - g_t, 0.5 * g_rs + g_t], axis=2)
+    g_j = jnp.zeros_like(g_i)
+    for k, e in enumerate(ends):
+        g_j = g_j.at[:, :, e].add(-g_r[:, :, k] * flip[k])
+    return phi, g_i, g_j, g_d
 
 
 def trefftz_drag(gamma, te, d, density, *, symmetric=False):
     """Induced drag of each panel from a Trefftz-plane analysis (eq. 12), modelled half only:
-    D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j (``trefftz_pair``).
+    D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j (``trefftz_influence``).
 
     gamma: (n_el,) m^2/s; te: (n_el, 2, 3) m trailing-edge points (the free-leg starts, in the lattice
     coordinates); d: (3,) unit free stream; density: () kg/m^3. With ``symmetric`` the mirror image wake
     induces velocity too (the whole-aircraft drag is then twice the sum). Returns (n_el,) N.
     """
-    return -0.5 * density * gamma * (trefftz_matrix(te, d, symmetric=symmetric) @ gamma)
+    return -0.5 * density * gamma * (trefftz_influence(te, d, symmetric=symmetric) @ gamma)

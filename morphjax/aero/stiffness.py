@@ -20,15 +20,15 @@ instead of pushing 6 n_nodes + 1 tangents through the whole influence matrix as 
 (about 20x faster at 20 panels per side, benchmarks/results/aero.md).
 
 Induced drag on the structure (eq. 12, ``forces``): D_i = -(rho/2) Gamma_i sum_j phi_ij Gamma_j with
-phi_ij = phi(TE_i, TE_j, d) (``trefftz_pair``) depends on the circulation, on the trailing-edge points of
-panels i and j and on alpha (through d), so
+phi_ij = phi(TE_i, TE_j, d) (``trefftz_influence``) depends on the circulation, on the trailing-edge
+points of panels i and j and on alpha (through d), so
 
     dD_i/dGamma_m = -(rho/2) (delta_im sum_j phi_ij Gamma_j + Gamma_i phi_im),
     dD_i/dTE_m    = -(rho/2) Gamma_i (delta_im sum_j Gamma_j d1phi_ij + Gamma_m d2phi_im),
     dD_i/dd       = -(rho/2) Gamma_i sum_j Gamma_j d3phi_ij,
 
-with the per-pair gradients d1, d2, d3 from one jacfwd of ``trefftz_pair`` per pair (15 tangents) and the
-trailing-edge Jacobians of the panel geometry above; D_i enters the end loads as one more local input.
+with the per-pair gradients d1, d2, d3 in closed form (``trefftz_influence``) and the trailing-edge
+Jacobians of the panel geometry above; D_i enters the end loads as one more local input.
 
 Strip theory (``strip=True``): the influence matrix is diagonal, so each circulation is a function of its
 own panel alone, Gamma_k = -V d(alpha) . n_k / a_kk (``strip_influence``); its local Jacobian w.r.t. the
@@ -44,7 +44,7 @@ import jax.numpy as jnp
 from jax.scipy.linalg import lu_factor, lu_solve
 
 from morphjax.aero.biot_savart import segment_influence, semi_infinite_influence
-from morphjax.aero.forces import panel_end_loads, stream_directions, trefftz_pair
+from morphjax.aero.forces import panel_end_loads, stream_directions, trefftz_influence
 from morphjax.aero.geometry import MIRROR, chord_lengths, panel_from_ends
 from morphjax.aero.weissinger import (
     _finish,
@@ -189,11 +189,7 @@ def _induced_drag_with_jacobian(gamma, dgamma, te, j_te, d, e_lift, density, el,
     """
     n_el = el.shape[0]
 
-    def pair(a, b):
-        f = lambda a, b, u: trefftz_pair(a, b, u, symmetric=symmetric)  # noqa: E731
-        return (f(a, b, d),) + jax.jacfwd(f, argnums=(0, 1, 2))(a, b, d)
-
-    phi, g1, g2, g3 = jax.vmap(jax.vmap(pair, (None, 0)), (0, None))(te, te)  # (n,n), (n,n,2,3) x2, (n,n,3)
+    phi, g1, g2, g3 = trefftz_influence(te, d, symmetric=symmetric, gradients=True)
     c = -0.5 * density
     w = phi @ gamma
     drag = c * gamma * w
