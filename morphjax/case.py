@@ -162,7 +162,7 @@ class Twist(_SegmentMechanism):
 
 
 class Solver(_Strict):
-    steps: Annotated[int, Field(ge=1)] = 10
+    steps: Annotated[int, Field(ge=1)] = 1
     tolerance: Positive = 1e-10
     max_iterations: Annotated[int, Field(ge=1)] = 25
     max_alpha: Annotated[float, Field(gt=0.0, le=90.0)] = 30.0  # deg, the largest trimmed angle of attack

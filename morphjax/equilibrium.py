@@ -17,7 +17,8 @@ from morphjax import aero, implicit, solver
 from morphjax.model import Beam, Loads, State, undeformed_state
 from morphjax.morphing import hinge_system
 from morphjax.rotations import skew
-from morphjax.structure.assembly import element_stiffness, external_forces, internal_forces, update_state
+from morphjax.structure import kinematics
+from morphjax.structure.assembly import element_stiffness, external_forces, internal_forces
 
 
 class StructureParams(NamedTuple):
@@ -32,12 +33,18 @@ def morphed(beam, lam):
 
 
 def levels(lam, staged):
-    """(morphing level, load level) at continuation parameter lam. Staged: the mechanisms morph the unloaded
-    wing over the first half (a path of stress-free shapes, easy for Newton), then the loads (and the dynamic
-    pressure) grow over the second half. Otherwise both grow together."""
+    """(morphing level, load level) at continuation parameter lam. Staged: the wing is morphed before it is
+    loaded, its unloaded morphed shape given in closed form (`stress_free_state`, where the continuation
+    starts), and the loads (and the dynamic pressure) grow with lam. Otherwise both grow together from the
+    unmorphed wing (lam of paper eq. 21)."""
     if not staged:
         return lam, lam
-    return jnp.minimum(1.0, 2.0 * lam), jnp.maximum(0.0, 2.0 * lam - 1.0)
+    return 1.0, lam
+
+
+def initial_state(topology, beam, staged):
+    """Where the continuation starts: the unloaded morphed wing (staged), else the undeformed one."""
+    return kinematics.stress_free_state(topology, beam) if staged else undeformed_state(beam)
 
 
 def constrained_system(topology, beam, state, r_full, J_full):
@@ -84,16 +91,17 @@ def state_tangent(topology, state, dz):
 MAX_ROTATION_INCREMENT = 2.0  # rad per Newton iteration
 
 
-def limited_update(topology, state, dz):
-    """Newton update of [free dofs, fold multipliers] with the nodal rotation increments capped at
-    MAX_ROTATION_INCREMENT (the whole increment scaled down uniformly): far from equilibrium a full Newton
-    step of a slender beam can turn nodes by several radians and leave the basin of convergence; near it the
-    cap is inactive and the convergence stays quadratic."""
+def limited_update(topology, beam, state, dz):
+    """Newton update of [free dofs, fold multipliers] (`kinematics.update`: the element chords keep the stiff
+    strains of the linear increment) with the nodal rotation increments capped at MAX_ROTATION_INCREMENT (the
+    whole increment scaled down uniformly): far from equilibrium a full Newton step of a slender beam can turn
+    nodes by several radians and leave the basin of convergence; near it the cap is inactive and the
+    convergence stays quadratic. beam: at the current morphing level."""
     n_free = topology.free_dofs.size
     dq = expand(topology, dz[:n_free])
     largest = jnp.max(jnp.linalg.norm(dq[:, 3:], axis=-1), initial=0.0)
     factor = jnp.minimum(1.0, MAX_ROTATION_INCREMENT / jnp.maximum(largest, 1e-300))
-    state = update_state(state, dq * factor)
+    state = kinematics.update(topology, beam, state, dq * factor)
     return state._replace(mu=state.mu + factor * dz[n_free:].reshape(state.mu.shape))
 
 
@@ -120,18 +128,20 @@ class Solution(NamedTuple):
 
 
 @partial(jax.jit, static_argnames=("topology", "options", "staged"))
-def solve_structure(topology, beam, loads, options=solver.Options(), staged=False):
-    """Static equilibrium of the loaded beam (no aerodynamics): a `Solution`. staged: see `levels`.
-    The state is differentiable in beam and loads by implicit differentiation (`implicit.root`)."""
+def solve_structure(topology, beam, loads, options=solver.Options(), staged=False, start=None):
+    """Static equilibrium of the loaded beam (no aerodynamics): a `Solution`. staged: see `levels`; start: a
+    `State` of the same mesh to start from (`solver.solve`). The state is differentiable in beam and loads by
+    implicit differentiation (`implicit.root`)."""
     params = StructureParams(beam, element_stiffness(beam), loads)
     residual = partial(structural_residual, topology, staged)
     state, status = solver.solve(
         residual,
-        lambda s, dz, p: limited_update(topology, s, dz),
-        undeformed_state(beam),
+        lambda s, dz, p, lam: limited_update(topology, morphed(p.beam, levels(lam, staged)[0]), s, dz),
+        initial_state(topology, beam, staged),
         jax.lax.stop_gradient(params),
         characteristic_length(beam),
         options,
+        start,
     )
     state = implicit.root(lambda s, p: residual(s, p, 1.0)[0], lambda s, p: residual(s, p, 1.0)[1],
                           partial(state_tangent, topology), state, params)
@@ -245,11 +255,12 @@ def aeroelastic_residual(topology, config, state, params, lam, tangent=True):
     return r, J, scale
 
 
-def aeroelastic_update(topology, config, state, dz):
-    """Apply a Newton increment to (x, R) (rotation-limited, as `limited_update`) and to alpha if trimmed."""
+def aeroelastic_update(topology, config, beam, state, dz):
+    """Apply a Newton increment to (x, R) (`limited_update`; beam at the current morphing level) and to alpha
+    if trimmed."""
     if not config.trim:
-        return limited_update(topology, state, dz)
-    return limited_update(topology, state, dz[:-1])._replace(alpha=state.alpha + dz[-1])
+        return limited_update(topology, beam, state, dz)
+    return limited_update(topology, beam, state, dz[:-1])._replace(alpha=state.alpha + dz[-1])
 
 
 class AeroelasticSolution(NamedTuple):
@@ -262,18 +273,20 @@ class AeroelasticSolution(NamedTuple):
 
 
 @partial(jax.jit, static_argnames=("topology", "config", "options"))
-def solve_aeroelastic(topology, config, params, options=solver.Options()):
-    """Static aeroelastic equilibrium, continuation in dynamic pressure (and applied loads) from 0 to 1.
+def solve_aeroelastic(topology, config, params, options=solver.Options(), start=None):
+    """Static aeroelastic equilibrium, continuation in dynamic pressure (and applied loads) from 0 to 1, or
+    from `start` (an `AeroelasticState` of the same mesh, `solver.solve`).
     The state (and all that follows from it) is differentiable in every number of `params` by implicit
     differentiation (`implicit.root`), in forward and reverse mode and under `jax.vmap`."""
-    x0 = undeformed_state(params.beam)
+    x0 = initial_state(topology, params.beam, config.staged)
     state0 = AeroelasticState(x0.x, x0.R, x0.mu, jnp.asarray(params.flight.alpha, dtype=float))
     residual = partial(aeroelastic_residual, topology, config)
     options = replace(options, linear_solver="lu")  # the lattice couples every node: never a chain Jacobian
     state, status = solver.solve(
         residual,
-        lambda s, dz, p: aeroelastic_update(topology, config, s, dz),
-        jax.lax.stop_gradient(state0), jax.lax.stop_gradient(params), characteristic_length(params.beam), options)
+        lambda s, dz, p, lam: aeroelastic_update(topology, config, morphed(p.beam, levels(lam, config.staged)[0]), s, dz),
+        jax.lax.stop_gradient(state0), jax.lax.stop_gradient(params), characteristic_length(params.beam), options,
+        start)
     state = implicit.root(lambda s, p: residual(s, p, 1.0, tangent=False)[0], lambda s, p: residual(s, p, 1.0)[1],
                           partial(state_tangent, topology), state, params)
     if not config.trim:
@@ -320,4 +333,5 @@ def linear_response(topology, config, params, options=solver.Options()):
                                    lambda a: 0.0 * a, params.loads))
     base = solve_aeroelastic(topology, config, unloaded, options).state
     r, J, _ = aeroelastic_residual(topology, config, base, params, 1.0)
-    return base, aeroelastic_update(topology, config, base, jnp.linalg.solve(J, -r))
+    return base, aeroelastic_update(topology, config, morphed(params.beam, levels(1.0, config.staged)[0]), base,
+                                    jnp.linalg.solve(J, -r))

@@ -3,7 +3,7 @@
 The problem is given by two pure functions (paper section 6, eqs. 18-19):
   residual(state, params, lam) -> (r, J, scale): residual vector, its Jacobian with respect to the increment
       dz of the unknowns, and a force scale for the relative tolerance;
-  update(state, dz, params) -> state.
+  update(state, dz, params, lam) -> state.
 The load parameter lam goes from 0 to 1 in adaptive steps. At each step the first Newton iteration from the
 last converged state is the tangent predictor of eq. 18 (J dz = -R(lam + dlam)), the following ones correct at
 constant lam. A step that fails (no convergence within `max_iterations`, a non-finite value, a singular
@@ -59,6 +59,7 @@ class Status(NamedTuple):
     residual_norm: jnp.ndarray  # ||r|| at the end of the last Newton correction
     singular: jnp.ndarray  # bool: a step was refused because the tangent changed sign (det J crossed zero)
     history: jnp.ndarray  # (max_iterations + 1,) residual norms of the last Newton correction
+    fallback: jnp.ndarray  # bool: a warm start (`solve`'s start) failed and the solve started again cold
 
 
 def _lu_sign(lu, piv):
@@ -188,15 +189,28 @@ class _Carry(NamedTuple):
     sign0: jnp.ndarray  # sign of det J at the first converged step (0 before it)
     singular: jnp.ndarray  # a step was refused because det J changed sign
     history: jnp.ndarray  # hist of the last finished step
+    cold: object  # the cold start state (where a failed warm start starts again)
+    warm: jnp.ndarray  # the current step is a warm start's (one step to lam = 1 from the start state)
+    fallback: jnp.ndarray  # a warm start failed
 
 
 def _start(state0, options):
     """The loop state of a solve from state0 (lam = 0, the first step of 1 / `steps`)."""
     nan = jnp.full(options.max_iterations + 1, jnp.nan)
-    zero, inf = jnp.array(0), jnp.array(jnp.inf)
+    zero, inf, no = jnp.array(0), jnp.array(jnp.inf), jnp.array(False)
     dlam = jnp.array(1.0 / options.steps)
     return _Carry(state0, state0, jnp.array(0.0), dlam, jnp.minimum(dlam, 1.0), zero, inf, nan, inf, zero, zero,
-                  jnp.array(0.0), jnp.array(False), nan)
+                  jnp.array(0.0), no, nan, state0, no, no)
+
+
+def _init(options, state0, start=None, sign=None):
+    """The loop state of a cold solve from state0, or of a warm one: a single step to lam = 1 from `start`,
+    whose tangent must keep `sign` (the sign of det J at state0, lam = 0), else it starts again cold."""
+    c = _start(state0, options)
+    if start is None:
+        return c
+    one = jnp.array(1.0)
+    return c._replace(state=start, base=start, dlam=one, target=one, sign0=sign, warm=jnp.array(True))
 
 
 def _running(options, c):
@@ -237,7 +251,7 @@ def _iteration(residual, update, options, c, params, length):
     finite = jnp.isfinite(rn) & jnp.all(jnp.isfinite(dz))
     done = finite & ((rn <= options.tolerance * scale) | (dz_inf <= tol_dz))
     stop = finite & ~done & (dz_inf <= 1e2 * tol_dz) & (dz_inf**3 <= 1e-2 * tol_dz * c.dz_prev**2)
-    state = _select(done, c.state, update(c.state, dz, params))
+    state = _select(done, c.state, update(c.state, dz, params, c.target))
     hist = c.hist.at[c.it].set(rn)
     it = c.it + 1
     w, k = options.stall_iterations, jnp.arange(hist.size)
@@ -258,18 +272,24 @@ def _iteration(residual, update, options, c, params, length):
     base = _select(ok, state, c.base)
     ended = _start(base, options)._replace(
         base=base, lam=lam, dlam=dlam, target=jnp.minimum(lam + dlam, 1.0), rn=rn, its=c.its + increments,
-        steps=c.steps + 1, sign0=sign0, singular=c.singular | crossed, history=hist)
+        steps=c.steps + 1, sign0=sign0, singular=c.singular | crossed, history=hist, cold=c.cold,
+        fallback=c.fallback)
+    # a warm start that fails (or crosses to another branch) is not halved: the solve starts again cold
+    cold = _start(c.cold, options)._replace(rn=rn, its=c.its + increments, steps=c.steps + 1, history=hist,
+                                            fallback=jnp.array(True))
+    ended = _select(c.warm & ~ok, cold, ended)
     return _select(converged | ~finite | stalled | (it > options.max_iterations), ended, going)
 
 
 def _outcome(c):
     """(state at the last converged level, Status) of a finished loop state."""
     converged = c.lam >= 1.0
-    return c.base, Status(converged, c.lam, c.its, c.steps, c.rn, c.singular & ~converged, c.history)
+    return c.base, Status(converged, c.lam, c.its, c.steps, c.rn, c.singular & ~converged, c.history, c.fallback)
 
 
-def _loop(step, options, state0, params, length):
-    c = jax.lax.while_loop(partial(_running, options), lambda c: step(c, params, length), _start(state0, options))
+def _loop(step, options, state0, params, length, *start):
+    c = jax.lax.while_loop(partial(_running, options), lambda c: step(c, params, length),
+                           _init(options, state0, *start))
     return _outcome(c)
 
 
@@ -283,7 +303,7 @@ def lanes(n):
     return n if jax.default_backend() != "cpu" else 1
 
 
-def _queue(step, options, n, batched, state0, params, length):
+def _queue(step, options, n, batched, state0, params, length, *start):
     """`solve` over n points (the `jax.vmap` rule): k = `lanes`(n) lanes iterate in lockstep; when a lane's
     point has finished (converged or given up), its outcome is stored and the lane takes the next point.
 
@@ -293,19 +313,19 @@ def _queue(step, options, n, batched, state0, params, length):
     k = lanes(n)
     if k >= n:
         full = jax.tree_util.tree_map(lambda a, b: a if b else jnp.broadcast_to(a, (n,) + jnp.shape(a)),
-                                      (state0, params, length), tuple(batched))
+                                      (state0, params, length, *start), tuple(batched))
         out = jax.vmap(partial(_loop, step, options))(*full)
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     def at(i, tree, flags):  # point i of the batched leaves; the others are shared
         return jax.tree_util.tree_map(lambda a, b: a[i] if b else a, tree, flags)
 
-    b_state, b_params, b_length = batched
-    start = jax.vmap(lambda i: _start(at(i, state0, b_state), options))
+    b_state, b_params, b_length, *b_start = batched
+    begin = jax.vmap(lambda i: _init(options, at(i, state0, b_state), *at(i, start, tuple(b_start))))
     lane_step = jax.vmap(lambda c, i: step(c, at(i, params, b_params), at(i, length, b_length)))
     running = jax.vmap(partial(_running, options))
     select = jax.vmap(_select)
-    shapes = jax.eval_shape(lambda: jax.vmap(_outcome)(start(jnp.arange(n))))
+    shapes = jax.eval_shape(lambda: jax.vmap(_outcome)(begin(jnp.arange(n))))
     out = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
 
     def body(q):
@@ -317,18 +337,23 @@ def _queue(step, options, n, batched, state0, params, length):
         new = next_point + jnp.cumsum(finished) - 1
         take = finished & (new < n)
         point = jnp.where(take, new, point)
-        c = select(take, start(point), c)
+        c = select(take, begin(point), c)
         return c, point, (active & ~finished) | take, next_point + jnp.sum(take), out
 
     point = jnp.arange(k)
-    init = (start(point), point, jnp.ones(k, bool), jnp.array(k), out)
+    init = (begin(point), point, jnp.ones(k, bool), jnp.array(k), out)
     out = jax.lax.while_loop(lambda q: jnp.any(q[2]), body, init)[-1]
     return out, jax.tree_util.tree_map(lambda _: True, out)
 
 
-def solve(residual, update, state0, params, length, options=Options()):
+def solve(residual, update, state0, params, length, options=Options(), start=None):
     """Continuation in lam from 0 to 1 (adaptive steps, Newton at each, `_iteration`); returns (state at the
     last converged level, Status). length: a characteristic length (m) for the increment test.
+
+    start: a state like state0 (e.g. the equilibrium of a nearby point) to start from instead, warm: one
+    Newton step straight to lam = 1. It is accepted when it converges with the sign of det J that the
+    tangent has at state0, lam = 0 (the branch of the cold path; evaluated once, before the loop); otherwise
+    the solve starts again cold from state0 and says so (`Status.fallback`).
 
     Under `jax.vmap` the points go through `_queue`: each keeps its own path and its own result. The result
     carries no derivative (the inputs are `stop_gradient`ed; `implicit.root` differentiates the converged
@@ -336,7 +361,12 @@ def solve(residual, update, state0, params, length, options=Options()):
     step = partial(_iteration, residual, update, options)
     run = custom_vmap(partial(_loop, step, options))
     run.def_vmap(partial(_queue, step, options))
-    return run(*jax.lax.stop_gradient((state0, params, length)))
+    args = jax.lax.stop_gradient((state0, params, length))
+    if start is None:
+        return run(*args)
+    _, J, _ = residual(args[0], args[1], 0.0)
+    sign = linear_solve(J, jnp.zeros(J.shape[0], J.dtype), options)[1]
+    return run(*args, jax.lax.stop_gradient(start), sign)
 
 
 class ConvergenceError(RuntimeError):

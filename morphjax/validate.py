@@ -160,7 +160,7 @@ def moment_cases(outdir):
         for load in loads:
             force = [0.0, 0.0, 0.0]
             force[axis] = float(load)
-            r = solve_case(case | {"load": [{"node": -1, "force": force}], "solver": {"steps": 4, "energy_points": 1}})
+            r = solve_case(case | {"load": [{"node": -1, "force": force}], "solver": {"energy_points": 1}})
             x = np.array(r["nodes"]["position"])
             computed.append(abs(r["morphing"][kind][0]["moment"]))
             if kind == "twist":  # eq. 35, phi the twist of the wing tip (node 16; the arm follows it)
