@@ -10,11 +10,11 @@ import numpy as np
 from morphjax import aero, solver
 from morphjax.atmosphere import isa
 from morphjax.case import CaseError, load_case
-from morphjax.equilibrium import AeroConfig, AeroelasticParams, solve_aeroelastic, solve_structure
-from morphjax.model import build_model
+from morphjax.equilibrium import AeroConfig, AeroelasticParams, AeroelasticState, solve_aeroelastic, solve_structure
+from morphjax.model import State, build_model
 from morphjax.morphing import (MechanismAngles, actuation_moments, beam_with, fold_moments, gauss_levels,
                                path_integrals)
-from morphjax.rotations import log_so3
+from morphjax.rotations import exp_so3, log_so3
 from morphjax.structure.assembly import element_stiffness
 
 
@@ -109,7 +109,8 @@ def status_result(status):
     rn = float(status.residual_norm)
     return {"converged": bool(status.converged), "load_level": float(status.load_level),
             "iterations": int(status.iterations), "steps": int(status.steps),
-            "residual_norm": rn if np.isfinite(rn) else None, "singular": bool(status.singular)}
+            "residual_norm": rn if np.isfinite(rn) else None, "singular": bool(status.singular),
+            "fallback": bool(status.fallback)}
 
 
 def structure_result(model, state, reaction):
@@ -171,18 +172,45 @@ def morphing_path(model, solve_at, start, end, points, vectorize=False):
 
 
 def _solver_of(case, model):
-    """`solve(beam, params=None) -> solution` for a case (structural or aeroelastic), and its problem."""
+    """`solve(beam, params=None, start=None) -> solution` for a case (structural or aeroelastic), and its
+    problem; start: a solver state of the same mesh (`start_state`) to start Newton from."""
     options = solver_options(case)
     if case.flight is None:
-        return (lambda beam, params=None: solve_structure(model.topology, beam, model.loads, options,
-                                                          staged(case))), None
+        return (lambda beam, params=None, start=None: solve_structure(model.topology, beam, model.loads, options,
+                                                                      staged(case), start)), None
     topology, config, params0 = aeroelastic_problem(case, model)
 
-    def solve(beam, params=None):
+    def solve(beam, params=None, start=None):
         return solve_aeroelastic(topology, config, (params0 if params is None else params)._replace(beam=beam),
-                                 options)
+                                 options, start)
 
     return solve, (topology, config, params0)
+
+
+def start_state(case, model, start):
+    """The solver state to start a solve of `case` from: `start` is an earlier result dictionary of the same
+    mesh (nodes.position, nodes.rotation, alpha; fold slaves placed on their masters, turned by this case's
+    fold, multipliers zero), a `Solution` or a solver state. None: None (a cold start)."""
+    if start is None or isinstance(start, (State, AeroelasticState)):
+        return start
+    if hasattr(start, "state"):
+        return start.state
+    n = model.topology.n_chain
+    try:
+        x, rotation = (np.asarray(start["nodes"][k], dtype=float) for k in ("position", "rotation"))
+    except (KeyError, TypeError, ValueError):
+        raise CaseError("start: not a result (no nodes.position and nodes.rotation)") from None
+    if x.shape != (n, 3) or rotation.shape != (n, 3):
+        raise CaseError(f"start: a result of {len(x)} nodes, not of this mesh's {n}")
+    R = exp_so3(jnp.asarray(rotation))
+    x = jnp.asarray(x)
+    beam = model.beam
+    for k, (m, _) in enumerate(model.topology.hinges):
+        x, R = jnp.concatenate([x, x[m][None]]), jnp.concatenate([R, (R[m] @ exp_so3(beam.fold[k] * beam.fold_axis[k]))[None]])
+    mu = jnp.zeros((len(model.topology.hinges), 6))
+    if case.flight is None:
+        return State(x, R, mu)
+    return AeroelasticState(x, R, mu, jnp.radians(jnp.asarray(start.get("alpha", case.flight.alpha), dtype=float)))
 
 
 def actuation_energy(source, start=None, points=None):
@@ -250,16 +278,18 @@ def _converged(solution):
     return solution
 
 
-def solve_case(source, raise_on_failure=True):
+def solve_case(source, raise_on_failure=True, start=None):
     """Solve a case and return its result dictionary (DESIGN.md section 5).
 
     raise_on_failure: raise `solver.ConvergenceError` (with `.result`, converged = False) if the solve does
-    not reach the full load; otherwise return the partial result.
+    not reach the full load; otherwise return the partial result. start: an earlier result (or `Solution`)
+    of the same mesh to start Newton from (`start_state`); a warm start that fails, or lands on another
+    branch, is redone cold (`fallback` in the result).
     """
     case = load_case(source)
     model = build_model(case)
     solve, problem = _solver_of(case, model)
-    sol = solve(model.beam)
+    sol = solve(model.beam, start=start_state(case, model, start))
     result = {"title": case.title, **status_result(sol.status),
               **python(structure_result(model, sol.state, sol.reaction))}
     if problem is not None:

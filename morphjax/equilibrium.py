@@ -96,7 +96,8 @@ def limited_update(topology, beam, state, dz):
     strains of the linear increment) with the nodal rotation increments capped at MAX_ROTATION_INCREMENT (the
     whole increment scaled down uniformly): far from equilibrium a full Newton step of a slender beam can turn
     nodes by several radians and leave the basin of convergence; near it the cap is inactive and the
-    convergence stays quadratic. beam: at the current morphing level."""
+    convergence stays quadratic. beam: its frames set the strains the update keeps (any morphing level:
+    the update differs from x + du at second order whichever)."""
     n_free = topology.free_dofs.size
     dq = expand(topology, dz[:n_free])
     largest = jnp.max(jnp.linalg.norm(dq[:, 3:], axis=-1), initial=0.0)
@@ -136,7 +137,7 @@ def solve_structure(topology, beam, loads, options=solver.Options(), staged=Fals
     residual = partial(structural_residual, topology, staged)
     state, status = solver.solve(
         residual,
-        lambda s, dz, p, lam: limited_update(topology, morphed(p.beam, levels(lam, staged)[0]), s, dz),
+        lambda s, dz, p: limited_update(topology, p.beam, s, dz),
         initial_state(topology, beam, staged),
         jax.lax.stop_gradient(params),
         characteristic_length(beam),
@@ -256,8 +257,7 @@ def aeroelastic_residual(topology, config, state, params, lam, tangent=True):
 
 
 def aeroelastic_update(topology, config, beam, state, dz):
-    """Apply a Newton increment to (x, R) (`limited_update`; beam at the current morphing level) and to alpha
-    if trimmed."""
+    """Apply a Newton increment to (x, R) (`limited_update`) and to alpha if trimmed."""
     if not config.trim:
         return limited_update(topology, beam, state, dz)
     return limited_update(topology, beam, state, dz[:-1])._replace(alpha=state.alpha + dz[-1])
@@ -284,7 +284,7 @@ def solve_aeroelastic(topology, config, params, options=solver.Options(), start=
     options = replace(options, linear_solver="lu")  # the lattice couples every node: never a chain Jacobian
     state, status = solver.solve(
         residual,
-        lambda s, dz, p, lam: aeroelastic_update(topology, config, morphed(p.beam, levels(lam, config.staged)[0]), s, dz),
+        lambda s, dz, p: aeroelastic_update(topology, config, p.beam, s, dz),
         jax.lax.stop_gradient(state0), jax.lax.stop_gradient(params), characteristic_length(params.beam), options,
         start)
     state = implicit.root(lambda s, p: residual(s, p, 1.0, tangent=False)[0], lambda s, p: residual(s, p, 1.0)[1],
@@ -333,5 +333,4 @@ def linear_response(topology, config, params, options=solver.Options()):
                                    lambda a: 0.0 * a, params.loads))
     base = solve_aeroelastic(topology, config, unloaded, options).state
     r, J, _ = aeroelastic_residual(topology, config, base, params, 1.0)
-    return base, aeroelastic_update(topology, config, morphed(params.beam, levels(1.0, config.staged)[0]), base,
-                                    jnp.linalg.solve(J, -r))
+    return base, aeroelastic_update(topology, config, params.beam, base, jnp.linalg.solve(J, -r))

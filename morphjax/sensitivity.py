@@ -96,10 +96,19 @@ def _wants_path(outputs):
 
 
 def case_function(source, inputs, outputs, with_status=False):
-    """A pure, jitted function `f(x) -> y` from the values x (n_in,) of the case inputs (dotted paths, case
-    units) to the outputs y (n_out,) (dotted result paths), differentiable with `jax.jacfwd`, `jax.jacrev`
-    and `jax.grad` by implicit differentiation, and batchable with `jax.vmap`. The topology, the solver
-    settings and whether the case is trimmed are those of the case; the inputs' values may change freely.
+    """A pure, jitted function `f(x, start=None) -> y` from the values x (n_in,) of the case inputs (dotted
+    paths, case units) to the outputs y (n_out,) (dotted result paths), differentiable in x with
+    `jax.jacfwd`, `jax.jacrev` and `jax.grad` by implicit differentiation, and batchable with `jax.vmap`.
+    The topology, the solver settings and whether the case is trimmed are those of the case; the inputs'
+    values may change freely.
+
+    Warm starts: `f.solve(x, start=None) -> (y, status, state)` also returns the converged solver state (a
+    pytree of arrays: `equilibrium.State` or `AeroelasticState`), which is a valid `start` for f or
+    f.solve at any other x of the same case: Newton then goes straight to the full load from it, and a warm
+    start that fails or lands on another branch is redone cold (`status.fallback`); the answer is the cold
+    one's. The start carries no derivative (differentiate in x only, e.g. `jax.jacfwd(f)(x, state)`). An
+    optimiser's loop: ``y, J, state = value_and_jacobian(f, with_state=True)(x, state)`` with state = None at
+    first.
 
     Outputs of a solve that does not converge are NaN; with_status=True, f returns (y, solver.Status) so
     that a sweep can say why. `f.x0` holds the case's own input values, `f.inputs` and `f.outputs` the paths.
@@ -114,18 +123,18 @@ def case_function(source, inputs, outputs, with_status=False):
         config, topology = api.aero_config(case), api.problem_topology(case, model0)
     energy = _wants_path(outputs)
 
-    def results(x):
+    def results(x, start=None):
         traced = with_values(case, dict(zip(inputs, x)))
         model = build_model(traced)
         if case.flight is None:
-            def solve(beam):
-                return solve_structure(model.topology, beam, model.loads, options, api.staged(case))
+            def solve(beam, start=None):
+                return solve_structure(model.topology, beam, model.loads, options, api.staged(case), start)
         else:
             params = api.aeroelastic_params(traced, model)
 
-            def solve(beam):
-                return solve_aeroelastic(topology, config, params._replace(beam=beam), options)
-        solution = solve(model.beam)
+            def solve(beam, start=None):
+                return solve_aeroelastic(topology, config, params._replace(beam=beam), options, start)
+        solution = solve(model.beam, start)
         result = api.structure_result(model, solution.state, solution.reaction)
         if case.flight is not None:
             result |= {"alpha": jnp.degrees(solution.state.alpha), "aero": api.aero_result(solution.aero)}
@@ -141,37 +150,48 @@ def case_function(source, inputs, outputs, with_status=False):
                                           **({"work": path[kind][0][k], "energy": path[kind][1][k]} if path else {})}
                                          for k in range(len(moments[i]))]
                                   for i, kind in enumerate(("fold", "shear", "twist"))}
-        return result, solution.status
+        return result, solution.status, solution.state
 
-    shapes, _ = jax.eval_shape(results, x0)
+    shapes, _, _ = jax.eval_shape(results, x0)
     for o in outputs:  # refuse an unknown output before anything is solved
         pick(shapes, o)
 
-    def f(x):
-        result, status = results(jnp.asarray(x, dtype=float))
+    def solve(x, start=None):
+        result, status, state = results(jnp.asarray(x, dtype=float), start)
         y = jnp.stack([jnp.asarray(pick(result, o), dtype=float) for o in outputs])
-        y = jnp.where(status.converged, y, jnp.nan)
+        return jnp.where(status.converged, y, jnp.nan), status, state
+
+    def f(x, start=None):
+        y, status, _ = solve(x, start)
         return (y, status) if with_status else y
 
     f = jax.jit(f)
-    f.x0, f.inputs, f.outputs = x0, inputs, outputs
+    f.solve = jax.jit(solve)
+    f.x0, f.inputs, f.outputs, f.with_status = x0, inputs, outputs, with_status
     return f
 
 
-def value_and_jacobian(f, mode="auto"):
-    """jit(x -> (f(x), df/dx)) in one pass: one solve and one implicit-gradient solve. mode: "forward"
-    (`jax.jacfwd`, one tangent per input), "reverse" (`jax.jacrev`, one adjoint per output) or "auto"
-    (forward when there are no more inputs than outputs)."""
+def value_and_jacobian(f, mode="auto", with_state=False):
+    """jit((x, start=None) -> (f(x), df/dx)) in one pass: one solve and one implicit-gradient solve. mode:
+    "forward" (`jax.jacfwd`, one tangent per input), "reverse" (`jax.jacrev`, one adjoint per output) or
+    "auto" (forward when there are no more inputs than outputs). start: a solver state to start from
+    (`case_function`'s f.solve); with_state=True also returns the converged state, (y, J, state), to warm
+    start the next call."""
     if mode == "auto":
         mode = "forward" if len(f.inputs) <= len(f.outputs) else "reverse"
     jac = {"forward": jax.jacfwd, "reverse": jax.jacrev}[mode]
 
-    def both(x):
-        y = f(x)
-        return y, y
+    def both(x, start):
+        y, _, state = f.solve(x, start)
+        return y, (y, jax.lax.stop_gradient(state))
 
     jacobian = jac(both, has_aux=True)
-    return jax.jit(lambda x: jacobian(x)[::-1])
+
+    def value(x, start=None):
+        J, (y, state) = jacobian(x, start)
+        return (y, J, state) if with_state else (y, J)
+
+    return jax.jit(value)
 
 
 def jacobian_table(source, inputs, outputs):

@@ -3,7 +3,7 @@
 The problem is given by two pure functions (paper section 6, eqs. 18-19):
   residual(state, params, lam) -> (r, J, scale): residual vector, its Jacobian with respect to the increment
       dz of the unknowns, and a force scale for the relative tolerance;
-  update(state, dz, params, lam) -> state.
+  update(state, dz, params) -> state.
 The load parameter lam goes from 0 to 1 in adaptive steps. At each step the first Newton iteration from the
 last converged state is the tangent predictor of eq. 18 (J dz = -R(lam + dlam)), the following ones correct at
 constant lam. A step that fails (no convergence within `max_iterations`, a non-finite value, a singular
@@ -251,7 +251,7 @@ def _iteration(residual, update, options, c, params, length):
     finite = jnp.isfinite(rn) & jnp.all(jnp.isfinite(dz))
     done = finite & ((rn <= options.tolerance * scale) | (dz_inf <= tol_dz))
     stop = finite & ~done & (dz_inf <= 1e2 * tol_dz) & (dz_inf**3 <= 1e-2 * tol_dz * c.dz_prev**2)
-    state = _select(done, c.state, update(c.state, dz, params, c.target))
+    state = _select(done, c.state, update(c.state, dz, params))
     hist = c.hist.at[c.it].set(rn)
     it = c.it + 1
     w, k = options.stall_iterations, jnp.arange(hist.size)

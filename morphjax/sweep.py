@@ -63,16 +63,35 @@ def _intra_op_threads():
     return sum(name == "tf_XLAEigen" for name in names) or None
 
 
-def sharded(fun, devices=None):
+def sharded(fun, devices=None, ordered=False):
     """jit(shard_map(vmap(fun))): a function of a batch of points (leading axis), split evenly across
-    `devices` (default: all visible ones); each device solves its share as one vmapped batch. The batch size
-    must be a multiple of the number of devices (`sweep` pads it). Cached: the same fun and devices give the
-    same compiled function."""
-    return _sharded(fun, tuple(devices if devices is not None else jax.devices()))
+    `devices` (default: all visible ones); each device solves its share as one vmapped batch, or, ordered,
+    one point after the other, each from its predecessor's state (`ordered_points`). The batch size must be a
+    multiple of the number of devices (`sweep` pads it). Cached: the same fun and devices give the same
+    compiled function."""
+    return _sharded(fun, tuple(devices if devices is not None else jax.devices()), ordered)
+
+
+def ordered_points(fun, points):
+    """fun over a batch of points in order (`case_function`'s f.solve), the first cold, each other one
+    warm-started from the state of the last point before it that converged (of the first, converged or
+    not, until one has). A warm start that fails is redone cold, counted in `status.fallback`. Returns what
+    vmap(fun) would (y, or (y, status) for with_status)."""
+    first = jax.tree_util.tree_map(lambda a: a[0], points)
+    y, status, state = fun.solve(first)
+
+    def step(state, point):
+        y, status, new = fun.solve(point, state)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(status.converged, a, b), new, state), (y, status)
+
+    rest = jax.tree_util.tree_map(lambda a: a[1:], points)
+    _, (ys, statuses) = jax.lax.scan(step, state, rest)
+    y, status = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), (y, status), (ys, statuses))
+    return (y, status) if fun.with_status else y
 
 
 @functools.lru_cache(maxsize=32)
-def _sharded(fun, devices):
+def _sharded(fun, devices, ordered=False):
     if len(devices) > 1 and all(d.platform == "cpu" for d in devices):
         threads = _intra_op_threads()
         if threads is not None and threads <= len(devices):
@@ -80,16 +99,21 @@ def _sharded(fun, devices):
                           "concurrent batched LAPACK calls can deadlock: running on one device. Set NPROC (e.g. "
                           f"NPROC={2 * len(devices)}) before JAX creates its CPU client.", RuntimeWarning,
                           stacklevel=3)
-            return _sharded(fun, devices[:1])
+            return _sharded(fun, devices[:1], ordered)
     mesh = Mesh(np.asarray(devices), (AXIS,))
     spec = PartitionSpec(AXIS)
+    batch = functools.partial(ordered_points, fun) if ordered else jax.vmap(fun)
     # check_vma=False: the solver's while loops start from constants that become device-varying
-    return jax.jit(jax.shard_map(jax.vmap(fun), mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
+    return jax.jit(jax.shard_map(batch, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
 
 
-def sweep(fun, points, chunk_size=None, devices=None, progress=True, checkpoint=None):
+def sweep(fun, points, chunk_size=None, devices=None, progress=True, checkpoint=None, ordered=False):
     """fun over every point of `points` (an array or pytree of arrays, leading axis n): the stacked
     outputs, as numpy arrays.
+
+    ordered: the points are a path (e.g. increasing speeds); each device's share of each chunk is solved
+    point after point, each warm-started from its predecessor's converged state (`ordered_points`; fun must
+    be a `case_function`), with the same answers as cold solves and fewer Newton iterations.
 
     chunk_size: points per batch (default: all at once); each chunk runs as one sharded, vmapped batch,
     padded with copies of its last point to a multiple of the device count. progress: a tqdm bar over the
@@ -107,7 +131,7 @@ def sweep(fun, points, chunk_size=None, devices=None, progress=True, checkpoint=
     out_tree = jax.tree_util.tree_structure(jax.eval_shape(fun, treedef.unflatten([a[0] for a in leaves])))
     key = _fingerprint(leaves, chunk_size)
     done = _load(checkpoint, key) if checkpoint else {}
-    batch = sharded(fun, devices)
+    batch = sharded(fun, devices, ordered)
     for start in tqdm(starts, disable=not progress, desc="sweep", unit="chunk"):
         if start in done:
             continue

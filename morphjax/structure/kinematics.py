@@ -86,8 +86,8 @@ def update(topology, beam, state, dq):
     the tree (a fold slave follows its master); x + du stretches an element it turns by |c| (sec w - 1).
     With the stiff axial, shear and edgewise modes of a slender wing those strains are large forces and
     Newton's next iterations go back and forth undoing them. The update differs from the plain one at second
-    order in dq, so Newton stays quadratic (`equilibrium.state_tangent` is its linearisation).
-    beam: at the current morphing level."""
+    order in dq, so Newton stays quadratic (`equilibrium.state_tangent` is its linearisation) with the
+    stress-free frames of any morphing level of the beam (those of the residual's level keep its strains)."""
     growth, paths = spanning_tree(topology)
     S = exp_so3(dq[:, 3:])
     if growth.shape[0]:
