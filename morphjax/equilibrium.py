@@ -71,6 +71,13 @@ def structural_residual(topology, staged, state, params, lam):
     return r, J, scale
 
 
+def is_chain(topology):
+    """Whether the structural Jacobian is a chain (`solver.chain_solve`): nodes 0..n-1 joined in order, node 0
+    the only clamp, no fold hinges."""
+    return (not topology.hinges and topology.clamped == (0,)
+            and topology.elements == tuple((i, i + 1) for i in range(topology.n_nodes - 1)))
+
+
 def expand(topology, dz):
     """Free-dof increment (n_free,) -> nodal increments (n_nodes, 6), zero on clamped nodes."""
     return jnp.zeros(6 * topology.n_nodes, dz.dtype).at[topology.free_dofs].set(dz, unique_indices=True).reshape(-1, 6)
@@ -106,6 +113,12 @@ def limited_update(topology, beam, state, dz):
     return state._replace(mu=state.mu + factor * dz[n_free:].reshape(state.mu.shape))
 
 
+# sign of det J of the unloaded problem at its start (stress-free, lam = 0): K of the clamped tree is positive
+# definite on the free dofs and bordered by 6 rows per fold hinge, [[K, G^T], [G, 0]], whose determinant has the
+# sign (-1)^(6 n_fold) = +1; the trim row is (0, ..., 1) there (no dynamic pressure). A warm start must keep it.
+UNLOADED_SIGN = 1.0
+
+
 def characteristic_length(beam):
     """Size of the structure (m): the largest node distance from the root."""
     return jnp.max(jnp.linalg.norm(beam.x0 - beam.x0[0], axis=-1))
@@ -135,6 +148,8 @@ def solve_structure(topology, beam, loads, options=solver.Options(), staged=Fals
     implicit differentiation (`implicit.root`)."""
     params = StructureParams(beam, element_stiffness(beam), loads)
     residual = partial(structural_residual, topology, staged)
+    if options.linear_solver == "auto":  # decided from the static topology, not per iteration
+        options = replace(options, linear_solver="chain" if is_chain(topology) else "lu")
     state, status = solver.solve(
         residual,
         lambda s, dz, p: limited_update(topology, p.beam, s, dz),
@@ -143,6 +158,7 @@ def solve_structure(topology, beam, loads, options=solver.Options(), staged=Fals
         characteristic_length(beam),
         options,
         start,
+        UNLOADED_SIGN,
     )
     state = implicit.root(lambda s, p: residual(s, p, 1.0)[0], lambda s, p: residual(s, p, 1.0)[1],
                           partial(state_tangent, topology), state, params)
@@ -286,7 +302,7 @@ def solve_aeroelastic(topology, config, params, options=solver.Options(), start=
         residual,
         lambda s, dz, p: aeroelastic_update(topology, config, p.beam, s, dz),
         jax.lax.stop_gradient(state0), jax.lax.stop_gradient(params), characteristic_length(params.beam), options,
-        start)
+        start, UNLOADED_SIGN)
     state = implicit.root(lambda s, p: residual(s, p, 1.0, tangent=False)[0], lambda s, p: residual(s, p, 1.0)[1],
                           partial(state_tangent, topology), state, params)
     if not config.trim:

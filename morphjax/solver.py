@@ -42,11 +42,13 @@ class Options:
     min_step: float = 1e-6
     fast_iterations: int = 5
     stall_iterations: int = 8
-    linear_solver: str = "auto"  # "auto": `chain_solve` for a chain Jacobian (checked), else "lu" (`linear_solve`)
+    # "auto": `chain_solve` for a chain Jacobian (checked at run time), else dense LU; "chain": the caller
+    # knows J is a chain (`chain_solve`, dense LU where a substructure is nearly singular); "lu": dense LU
+    linear_solver: str = "auto"
 
     def __post_init__(self):
-        if self.linear_solver not in ("auto", "lu"):
-            raise ValueError(f"linear_solver must be 'auto' or 'lu', not {self.linear_solver!r}")
+        if self.linear_solver not in ("auto", "chain", "lu"):
+            raise ValueError(f"linear_solver must be 'auto', 'chain' or 'lu', not {self.linear_solver!r}")
 
 
 class Status(NamedTuple):
@@ -156,15 +158,19 @@ def linear_solve(J, rhs, options=None):
 
     linear_solver "auto", J of 6 dofs per node and at least 8 nodes (`chain_group_size`): when every entry
     that couples nodes that are not neighbours is zero (checked at run time: a clamped chain without hinges),
-    `chain_solve`, unless it reports a nearly singular substructure; otherwise (and for "lu") dense LU with
-    partial pivoting."""
+    `chain_solve`, unless it reports a nearly singular substructure; "chain": the same without the check (the
+    caller knows the topology); otherwise (and for "lu") dense LU with partial pivoting."""
     n = J.shape[0]
-    k = chain_group_size(n) if options is None or options.linear_solver == "auto" else None
+    mode = "auto" if options is None else options.linear_solver
+    k = chain_group_size(n) if mode != "lu" else None
     if k is None:
         return _lu_solve(J, rhs)
-    chain = ~jnp.any(jnp.where(_far_mask(n), J, 0.0) != 0.0)
-    not_tried = (rhs, jnp.zeros((), J.dtype), False)
-    x, sign, ok = jax.lax.cond(chain, lambda: chain_solve(J, rhs, k), lambda: not_tried)
+    if mode == "chain":
+        x, sign, ok = chain_solve(J, rhs, k)
+    else:
+        chain = ~jnp.any(jnp.where(_far_mask(n), J, 0.0) != 0.0)
+        not_tried = (rhs, jnp.zeros((), J.dtype), False)
+        x, sign, ok = jax.lax.cond(chain, lambda: chain_solve(J, rhs, k), lambda: not_tried)
     # one dense-LU branch, in a second conditional (not nested: XLA then copies J, which costs as much as the
     # chain solve)
     return jax.lax.cond(ok, lambda: (x, sign), lambda: _lu_solve(J, rhs))
@@ -346,14 +352,15 @@ def _queue(step, options, n, batched, state0, params, length, *start):
     return out, jax.tree_util.tree_map(lambda _: True, out)
 
 
-def solve(residual, update, state0, params, length, options=Options(), start=None):
+def solve(residual, update, state0, params, length, options=Options(), start=None, sign=None):
     """Continuation in lam from 0 to 1 (adaptive steps, Newton at each, `_iteration`); returns (state at the
     last converged level, Status). length: a characteristic length (m) for the increment test.
 
     start: a state like state0 (e.g. the equilibrium of a nearby point) to start from instead, warm: one
     Newton step straight to lam = 1. It is accepted when it converges with the sign of det J that the
-    tangent has at state0, lam = 0 (the branch of the cold path; evaluated once, before the loop); otherwise
-    the solve starts again cold from state0 and says so (`Status.fallback`).
+    tangent has at state0, lam = 0 (the branch of the cold path): `sign` where the caller knows it, else
+    evaluated once, before the loop; otherwise the solve starts again cold from state0 and says so
+    (`Status.fallback`).
 
     Under `jax.vmap` the points go through `_queue`: each keeps its own path and its own result. The result
     carries no derivative (the inputs are `stop_gradient`ed; `implicit.root` differentiates the converged
@@ -364,9 +371,10 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
     args = jax.lax.stop_gradient((state0, params, length))
     if start is None:
         return run(*args)
-    _, J, _ = residual(args[0], args[1], 0.0)
-    sign = linear_solve(J, jnp.zeros(J.shape[0], J.dtype), options)[1]
-    return run(*args, jax.lax.stop_gradient(start), sign)
+    if sign is None:
+        _, J, _ = residual(args[0], args[1], 0.0)
+        sign = linear_solve(J, jnp.zeros(J.shape[0], J.dtype), options)[1]
+    return run(*args, jax.lax.stop_gradient(start), jnp.asarray(sign, float))
 
 
 class ConvergenceError(RuntimeError):
