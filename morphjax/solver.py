@@ -8,13 +8,15 @@ The load parameter lam goes from 0 to 1 in adaptive steps. At each step the firs
 last converged state is the tangent predictor of eq. 18 (J dz = -R(lam + dlam)), the following ones correct at
 constant lam. A step that fails (no convergence within `max_iterations`, a non-finite value, a singular
 tangent, a tangent whose determinant changed sign) is halved and retried; a step that converges in few
-iterations lets the next one grow. The loop is flat (one turn, one Newton iteration; `_iteration`), and under
-`jax.vmap` a queue (`_queue`) iterates a few points at a time and refills the lane of a point that is done, so
-points with short and long paths share a batch at the cost of their own paths.
+iterations lets the next one grow. A warm start (`solve`'s start, a nearby equilibrium) takes one step to
+lam = 1 from it, and starts again cold when that step fails or its tangent's determinant has another sign than
+the unloaded problem's (another equilibrium branch). The loop is flat (one turn, one Newton iteration;
+`_iteration`), and under `jax.vmap` a queue (`_queue`) iterates a few points at a time and refills the lane of
+a point that is done, so points with short and long paths share a batch at the cost of their own paths.
 
 The linear solve (`linear_solve`) is a dense LU with partial pivoting, or, for a chain Jacobian (a clamped
-chain of beam elements without hinges: node-major dofs, each node coupled to its neighbours only, detected at
-run time), substructuring (`chain_solve`: batched LU of groups of nodes and a small separator system), about
+chain of beam elements without hinges: node-major dofs, each node coupled to its neighbours only, known from
+the topology or detected at run time), substructuring (`chain_solve`: batched LU of groups of nodes and a small separator system), about
 O(n) instead of O(n^3). Either way the sign of det J comes with the factorisation.
 """
 
@@ -192,7 +194,7 @@ class _Carry(NamedTuple):
     rn: jnp.ndarray  # ||r|| at the last evaluated state
     its: jnp.ndarray  # Newton iterations (increments applied) in all
     steps: jnp.ndarray  # continuation steps attempted
-    sign0: jnp.ndarray  # sign of det J at the first converged step (0 before it)
+    sign0: jnp.ndarray  # sign of det J at the first converged step (0 before it; a warm start's: given)
     singular: jnp.ndarray  # a step was refused because det J changed sign
     history: jnp.ndarray  # hist of the last finished step
     cold: object  # the cold start state (where a failed warm start starts again)
