@@ -24,7 +24,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from morphjax import api
 from morphjax.case import CaseError, load_case
+from morphjax.equilibrium import AeroelasticState, initial_state
+from morphjax.model import build_model
 from morphjax.optimize import MMAOptions, minimize, minimize_jax, to_result
 from morphjax.sensitivity import case_function, case_value, with_values
 
@@ -152,31 +155,52 @@ def _shapes(case):
     return case_function(case, [], []).shapes
 
 
+def unloaded_state(source):
+    """The solver state where a case's solve starts (the unloaded, morphed wing; alpha the case's), a valid
+    warm start (`case_function`'s f.solve) for every case of its family: from it, the warm start's single
+    step to the full load is the default cold solve."""
+    case = load_case(source)
+    model = build_model(case)
+    if case.flight is None:
+        return initial_state(model.topology, model.beam, api.staged(case))
+    topology, config, params = api.aeroelastic_problem(case, model)
+    s = initial_state(topology, params.beam, config.staged)
+    return AeroelasticState(s.x, s.R, s.mu, jnp.asarray(params.flight.alpha, dtype=float))
+
+
 @_cached
 def _family(case, inputs, outputs):
-    """The evaluation of one analysis of a case family, (x (n_design,), p (n_p,)) -> (y (n_out,),
-    dy/dx (n_out, n_design), converged): one solve and one forward implicit-differentiation pass; compiled
-    once per family."""
+    """The evaluation of one analysis of a case family, (x (n_design,), p (n_p,), start) -> (y (n_out,),
+    dy/dx (n_out, n_design), converged, state): one solve, warm-started from `start` (a converged state of
+    a nearby design, or `unloaded_state`), and one forward implicit-differentiation pass; compiled once per
+    family. Returns (the jitted evaluation, the family's unloaded state)."""
     f = case_function(case, list(inputs), list(outputs), with_status=True)
 
-    def one(x, p):
+    def one(x, p, start):
         def g(x):
-            y, status = f(jnp.concatenate([x, p]))
-            return y, (y, status.converged)
+            y, status, state = f.solve(jnp.concatenate([x, p]), start)
+            return y, (y, status.converged, jax.lax.stop_gradient(state))
 
-        dy, (y, converged) = jax.jacfwd(g, has_aux=True)(x)
-        return y, dy, converged
+        dy, (y, converged, state) = jax.jacfwd(g, has_aux=True)(x)
+        return y, dy, converged, state
 
-    return jax.jit(one)
+    return jax.jit(one), unloaded_state(case)
 
 
-def _evaluate(one, x, P):
-    """(Y (n_a, n_out), dY/dx (n_a, n_out, n_design), converged (n_a,)) of every analysis (rows of P): one
-    compiled call per analysis on the host (on a CPU the solver takes a batch's points one after another
-    anyway, and any number of analyses shares one compilation), `jax.vmap` when traced."""
+def _evaluate(one, x, P, starts):
+    """(Y (n_a, n_out), dY/dx (n_a, n_out, n_design), converged (n_a,)) of every analysis (rows of P).
+    On the host: one compiled call per analysis (on a CPU the solver takes a batch's points one after another
+    anyway, and any number of analyses shares one compilation), each warm-started from its analysis's last
+    converged state, which `starts` (a list, one per analysis) then holds. Traced: `jax.vmap`, started from
+    starts[0] (the unloaded state)."""
     if isinstance(x, jax.core.Tracer) or isinstance(P, jax.core.Tracer):
-        return jax.vmap(one, in_axes=(None, 0))(x, P)
-    rows = [one(x, p) for p in np.asarray(P)]
+        return jax.vmap(one, in_axes=(None, 0, None))(x, P, starts[0])[:3]
+    rows = []
+    for a, p in enumerate(np.asarray(P)):
+        y, dy, converged, state = one(x, p, starts[a])
+        if bool(converged):
+            starts[a] = state
+        rows.append((y, dy, converged))
     return tuple(jnp.stack(parts) for parts in zip(*rows))
 
 
@@ -231,7 +255,8 @@ class DesignProblem:
         self.outputs_paths = tuple(outputs)
         self.rows = rows
         key = (base.model_dump_json(), tuple(design + parameters), self.outputs_paths)
-        self._one = _family(key, cases[0], key[1], key[2])
+        self._one, unloaded = _family(key, cases[0], key[1], key[2])
+        self._starts = [unloaded] * len(cases)  # the last converged state of every analysis (warm starts)
         self.lower = np.array([v.lower for v in self.variables])
         self.upper = np.array([v.upper for v in self.variables])
         self.weights = np.array([a.weight for a in self.analyses], dtype=float)
@@ -249,7 +274,7 @@ class DesignProblem:
         P = self.P if P is None else P
         half = 0.5 * (self.upper - self.lower)
         x = jnp.asarray(0.5 * (self.upper + self.lower)) + jnp.asarray(half) * u
-        Y, dY, converged = _evaluate(self._one, x, P)
+        Y, dY, converged = _evaluate(self._one, x, P, self._starts)
         fail = jnp.where(jnp.all(converged), 0.0, jnp.nan)
         f = self.weights @ Y[:, 0] + fail
         df = (self.weights @ dY[:, 0]) * half + fail
@@ -260,7 +285,8 @@ class DesignProblem:
 
     def outputs(self, x, P=None):
         """Every output of every analysis at the design x (case units): a list of {path: value}."""
-        Y, _, converged = _evaluate(self._one, jnp.asarray(x, dtype=float), self.P if P is None else P)
+        Y, _, converged = _evaluate(self._one, jnp.asarray(x, dtype=float), self.P if P is None else P,
+                                   self._starts)
         return [dict(zip(self.outputs_paths, map(float, y))) | {"converged": bool(c)} for y, c in zip(Y, converged)]
 
     def solve(self, x0=None, method="gcmma", tol=1e-6, maxiter=100, options=SVANBERG, verbose=False):
