@@ -70,7 +70,8 @@ def main():
     lines = [f"# Static aeroelastic benchmark: {report['benchmark']}\n", f"Machine: {report['machine']}\n",
              "| code | case | compile (s) | warm median (ms) | best (ms) | Newton its | steps | tip z (m) |",
              "|---|---|---|---|---|---|---|---|"]
-    lines += [f"| morphjax (nonlinear) | {r['case']} | {r['compile_s']:.1f} | {r['warm_ms']:.1f} | {r['best_ms']:.1f} | "
+    lines += [f"| morphjax (nonlinear) | {r['case']} | {r['compile_s']:.1f} | {r['warm_ms']:.1f} | "
+              f"{r['best_ms']:.1f} | "
               f"{r['newton_iterations']} | {r['continuation_steps']} | {r['tip_z_m']:.3f} |" for r in rows]
     if oas:
         lines.append(f"| OpenAeroStruct (linear tube) | untrimmed, alpha 2 deg | - | {1e3 * oas['median_s']:.1f} | "

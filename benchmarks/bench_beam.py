@@ -58,7 +58,8 @@ def main():
     lines += [f"| {r['elements']} | {r['compile_s']:.1f} | {r['warm_solve_ms']:.2f} | {r['best_ms']:.2f} | "
               f"{r['newton_iterations']} | {r['continuation_steps']} | {r['tip_w_over_L']:.5f} |" for r in rows]
     lines.append(f"\nTarget (issue 2): 40 elements under 10 ms warm: "
-                 f"{'met' if rows[0]['warm_solve_ms'] < 10.0 else 'not met'} (median {rows[0]['warm_solve_ms']:.2f} ms)")
+                 f"{'met' if rows[0]['warm_solve_ms'] < 10.0 else 'not met'} "
+                 f"(median {rows[0]['warm_solve_ms']:.2f} ms)")
     (OUT / "beam.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

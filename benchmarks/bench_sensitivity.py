@@ -139,7 +139,8 @@ def main():
               "loop / sweep | single solve / per point | per Newton iteration (ms) | all converged |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {s['batch']} | {s['devices']} | {s['lanes']} | {s['compile_s']:.1f} | {s['best_ms']:.1f} | "
-              f"{s['per_point_ms']:.2f} | {s['loop_per_point_ms']:.2f} | {s['loop_per_point_ms'] / s['per_point_ms']:.2f} | "
+              f"{s['per_point_ms']:.2f} | {s['loop_per_point_ms']:.2f} | "
+              f"{s['loop_per_point_ms'] / s['per_point_ms']:.2f} | "
               f"{solve_best * 1e3 / s['per_point_ms']:.2f} | {s['best_ms'] / s['newton_iterations']:.3f} | "
               f"{s['all_converged']} |" for s in sweeps]
     one, two = ({s["batch"]: s for s in sweeps if s["devices"] == d} for d in (1, 2))

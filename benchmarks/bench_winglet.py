@@ -28,7 +28,8 @@ def timed_study(quick):
     """Wall time (s) of `morphjax winglet` in a fresh process with an empty compilation cache, and its load."""
     with tempfile.TemporaryDirectory() as tmp:
         env = os.environ | {"MORPHJAX_CACHE": os.path.join(tmp, "cache")}
-        cmd = [sys.executable, "-m", "morphjax.cli", "winglet", "-o", os.path.join(tmp, "out")] + (["--quick"] if quick else [])
+        cmd = [sys.executable, "-m", "morphjax.cli", "winglet", "-o", os.path.join(tmp, "out")]
+        cmd += ["--quick"] if quick else []
         load = os.getloadavg()[0]
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)

@@ -2,6 +2,8 @@
 
 import warnings
 from dataclasses import replace
+from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -207,7 +209,8 @@ def start_state(case, model, start):
     x = jnp.asarray(x)
     beam = model.beam
     for k, (m, _) in enumerate(model.topology.hinges):
-        x, R = jnp.concatenate([x, x[m][None]]), jnp.concatenate([R, (R[m] @ exp_so3(beam.fold[k] * beam.fold_axis[k]))[None]])
+        slave = R[m] @ exp_so3(beam.fold[k] * beam.fold_axis[k])
+        x, R = jnp.concatenate([x, x[m][None]]), jnp.concatenate([R, slave[None]])
     mu = jnp.zeros((len(model.topology.hinges), 6))
     if case.flight is None:
         return State(x, R, mu)
@@ -224,22 +227,44 @@ def actuation_energy(source, start=None, points=None):
     end = case_angles(case)
     begin = MechanismAngles(*(np.zeros_like(a) for a in end)) if start is None else case_angles(load_case(start))
     solve, problem = _solver_of(case, model)
-    if start is not None and case.flight is not None:
-        other = load_case(start)
-        _, config0, params0 = aeroelastic_problem(other, build_model(other))
-        if config0 != problem[1]:
-            raise CaseError("start: the path's end points need the same aerodynamic settings (trim, symmetry)")
-        params1 = problem[2]
-
-        def solve_at(beam, l):
-            flight, lift = jax.tree_util.tree_map(lambda a, b: a + l * (b - a), (params0.flight, params0.target_lift),
-                                                  (params1.flight, params1.target_lift))
-            return _converged(solve(beam, params1._replace(flight=flight, target_lift=lift))).state
+    points = points or case.solver.energy_points
+    if case.flight is not None:
+        topology, config, params1 = problem
+        params0 = params1
+        if start is not None:
+            other = load_case(start)
+            _, config0, params0 = aeroelastic_problem(other, build_model(other))
+            if config0 != config:
+                raise CaseError("start: the path's end points need the same aerodynamic settings (trim, symmetry)")
+        path = _aeroelastic_path(topology, config, solver_options(case), points, model.beam, model.mechanisms,
+                                 params0, params1, begin, end)
+        if not all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(path)):
+            raise solver.ConvergenceError("a solve along the morphing path did not converge")
     else:
-        def solve_at(beam, l):
-            return _converged(solve(beam)).state
-    path = morphing_path(model, solve_at, begin, end, points or case.solver.energy_points)
+        path = morphing_path(model, lambda beam, l: _converged(solve(beam)).state, begin, end, points)
     return {kind: [{"work": float(w), "energy": float(e)} for w, e in zip(*path[kind])] for kind in path}
+
+
+class _PathModel(NamedTuple):
+    """What `morphing_path` needs of a `Model`, as traced arrays."""
+
+    topology: object
+    beam: object
+    mechanisms: object
+
+
+@partial(jax.jit, static_argnames=("topology", "config", "options", "points"))
+def _aeroelastic_path(topology, config, options, points, beam, mechanisms, params0, params1, begin, end):
+    """`morphing_path` of an aeroelastic case, compiled once per mesh and settings: the Gauss points solved at
+    once (`jax.vmap`), the flight condition and the trimmed lift linear from params0 to params1 along the
+    path; NaN where a solve did not converge."""
+    def solve_at(b, l):
+        flight, lift = jax.tree_util.tree_map(lambda a, c: a + l * (c - a), (params0.flight, params0.target_lift),
+                                              (params1.flight, params1.target_lift))
+        sol = solve_aeroelastic(topology, config, params1._replace(beam=b, flight=flight, target_lift=lift), options)
+        return jax.tree_util.tree_map(lambda a: jnp.where(sol.status.converged, a, jnp.nan), sol.state)
+
+    return morphing_path(_PathModel(topology, beam, mechanisms), solve_at, begin, end, points, vectorize=True)
 
 
 def morphing_result(case, model, state, notes):

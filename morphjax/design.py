@@ -127,7 +127,8 @@ def expand(shapes, path):
             obj = obj[part]
         elif isinstance(obj, list) and part.lstrip("-").isdigit() and -len(obj) <= int(part) < len(obj):
             obj = obj[int(part)]
-        elif hasattr(obj, "shape") and obj.shape and part.lstrip("-").isdigit() and -obj.shape[0] <= int(part) < obj.shape[0]:
+        elif (hasattr(obj, "shape") and obj.shape and part.lstrip("-").isdigit()
+              and -obj.shape[0] <= int(part) < obj.shape[0]):
             obj = jax.ShapeDtypeStruct(obj.shape[1:], obj.dtype)
         else:
             raise CaseError(f"{path}: not an output of this case")

@@ -200,7 +200,8 @@ def _section_stiffness(seg, t):
         return jnp.broadcast_to(jnp.asarray(seg.C, dtype=float), (len(t), 6, 6))
     if seg.missing_stiffness():  # a rigid case: the structure is never solved, any SPD matrix will do
         return jnp.broadcast_to(jnp.eye(6), (len(t), 6, 6))
-    values = jnp.stack([_along(getattr(seg, n), t) for n in ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")], -1)
+    names = ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")
+    values = jnp.stack([_along(getattr(seg, n), t) for n in names], -1)
     return jnp.einsum("ti,ij->tij", values, jnp.eye(6))
 
 

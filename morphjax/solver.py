@@ -16,8 +16,8 @@ a point that is done, so points with short and long paths share a batch at the c
 
 The linear solve (`linear_solve`) is a dense LU with partial pivoting, or, for a chain Jacobian (a clamped
 chain of beam elements without hinges: node-major dofs, each node coupled to its neighbours only, known from
-the topology or detected at run time), substructuring (`chain_solve`: batched LU of groups of nodes and a small separator system), about
-O(n) instead of O(n^3). Either way the sign of det J comes with the factorisation.
+the topology or detected at run time), substructuring (`chain_solve`: batched LU of groups of nodes and a
+small separator system), about O(n) instead of O(n^3). Either way the sign of det J comes with the factorisation.
 """
 
 from dataclasses import dataclass

@@ -5,8 +5,8 @@ A point's function is any pure function of one point, typically `case_function(.
 under `jax.vmap` each point keeps its own Newton and continuation path (the solver's queue, `solver._queue`,
 iterates `solver.lanes(n)` points at a time and gives a finished point's lane to the next one), so a point
 that fails (diverges, cannot be trimmed) is reported by its own status and leaves the others untouched, and
-a few points with long paths do not make the whole batch wait. On CPU, `XLA_FLAGS=--xla_force_host_platform_device_count=N`
-(set before JAX starts) gives N host devices to shard over.
+a few points with long paths do not make the whole batch wait. On CPU,
+`XLA_FLAGS=--xla_force_host_platform_device_count=N` (set before JAX starts) gives N host devices to shard over.
 
 Host devices and the intra-op thread pool: all host devices share one XLA:CPU intra-op pool, of as many threads
 as CPU cores unless `NPROC` says otherwise, and each device runs its program on a thread of it. jaxlib 0.10's

@@ -41,7 +41,8 @@ BAD = {
     "nan coordinate": (lambda c: seg(c).update(end=[0.0, math.nan, 0.0]), "segment.0.end"),
     "zero-length segment": (lambda c: seg(c).update(end=[0.0, 0.0, 0.0]), "segment.0: zero-length"),
     "non-SPD C": (lambda c: [seg(c).pop(k) for k in ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")]
-                  and seg(c).update(C=[[1.0 if i == j else 0.0 for j in range(6)] for i in range(5)] + [[0.0] * 5 + [-1.0]]),
+                  and seg(c).update(C=[[1.0 if i == j else 0.0 for j in range(6)] for i in range(5)]
+                                    + [[0.0] * 5 + [-1.0]]),
                   "segment.0.C"),
     "C and named stiffness": (lambda c: seg(c).update(C=[[float(i == j) for j in range(6)] for i in range(6)]),
                               "segment.0"),

@@ -98,7 +98,8 @@ def test_the_morphed_start_is_the_unloaded_equilibrium():
 
 
 def close(a, b, rtol=1e-8):
-    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=rtol * np.abs(np.asarray(b)).max(initial=0.0))
+    b = np.asarray(b)
+    np.testing.assert_allclose(np.asarray(a), b, rtol=rtol, atol=rtol * np.abs(b).max(initial=0.0))
 
 
 def test_warm_start_of_a_structural_case_through_solve_case():

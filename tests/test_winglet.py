@@ -155,7 +155,8 @@ def test_wing_data_reproduce_the_paper_and_atr42_md():
     assert atr42.log_linear(atr42.GJ, 2.415) == pytest.approx(np.sqrt(3.3e7 * 2.5e7), rel=1e-12)
     s = [p.distance for p in atr42.MISSION]
     assert np.sum(atr42.trapezoid_weights(s)) == pytest.approx(906e3)
-    assert atr42.skin_stiffness() == pytest.approx(3.2625e6) and atr42.skin_stiffness(paper=True) == pytest.approx(4.35e6)
+    assert atr42.skin_stiffness() == pytest.approx(3.2625e6)
+    assert atr42.skin_stiffness(paper=True) == pytest.approx(4.35e6)
     segments = atr42.segments()
     assert len(segments) == sum(atr42.ELEMENTS) + 1 and segments[-1]["chord"] == [1.45, 0.725]
     with pytest.raises(ValueError, match="winglet"):

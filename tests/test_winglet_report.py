@@ -97,7 +97,8 @@ def results_fixture():
             "shapes": shapes, "decisions": ["Morphing points solved one after another (a loop, no vmap)."],
             "discussion": ["Our fold is shallower than the paper's because **the test says so**.",
                            "A second paragraph with a [link](https://example.org) stays verbatim."],
-            "timing": {"total_s": 93.4, "pieces": {"original wing": 20.5, "fixed_flight": 41.2}, "machine": "2-core test machine"}}
+            "timing": {"total_s": 93.4, "pieces": {"original wing": 20.5, "fixed_flight": 41.2},
+                       "machine": "2-core test machine"}}
 
 
 @pytest.fixture(scope="module")

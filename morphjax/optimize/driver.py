@@ -167,7 +167,8 @@ def minimize(
     x0 is clipped into them.
     method: "gcmma" (globally convergent MMA, Svanberg 2002/2007, default), "mma" (Svanberg 1987 with the
     2007 approximation; both add a secant curvature term, ``MMAOptions.spectral``), "optax" (augmented
-    Lagrangian on an optax optimiser, ``minimize_optax``, which takes ``optax_kwargs``).  tol: KKT residual (``kkt_residual``) of the scaled problem at which to stop.
+    Lagrangian on an optax optimiser, ``minimize_optax``, which takes ``optax_kwargs``).  tol: KKT residual
+    (``kkt_residual``) of the scaled problem at which to stop.
     maxiter: outer iterations (default 200; optax: 100 augmented-Lagrangian iterations).
     f_scale, g_scale: the optimiser sees f_scale f and g_scale g (g_scale scalar or (m,)).
     move: move limit as a fraction of upper - lower (default 0.5).  options: ``MMAOptions``.

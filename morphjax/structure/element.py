@@ -6,8 +6,9 @@ the element clamped at its first node is G = int_0^l0 E(x)^T C(x)^-1 E(x) dx, E(
 to the section at x, so K = G^-1 is exact for any C(x) (no shear locking) up to the Gauss quadrature of C^-1.
 
 Corotational kinematics (paper eqs. 3-6): the rigid element frame Tr has its first axis along the chord of the
-deformed element and its others set by the mean of the nodal triads' second axes (Battini & Pacoste); the local deformations are the elongation
-l - l0 and the nodal rotations theta_i = log(Tr^T T_i) of the triads T_i = R_i T0 in that frame. The strain
+deformed element and its others set by the mean of the nodal triads' second axes (Battini & Pacoste); the
+local deformations are the elongation l - l0 and the nodal rotations theta_i = log(Tr^T T_i) of the triads
+T_i = R_i T0 in that frame. The strain
 energy is U = 1/2 d^T K d with d the end-2 deformation relative to end 1 in the rigid frame; internal forces are
 its gradient with respect to nodal translations and spatial rotation increments (R -> exp(dtheta) R).
 

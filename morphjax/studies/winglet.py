@@ -30,21 +30,20 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from morphjax import aero, api, design
+from morphjax import api, design
 from morphjax.case import load_case
-from morphjax.equilibrium import solve_aeroelastic
 from morphjax.io import write_json
 from morphjax.model import build_model
+from morphjax.rotations import exp_so3
 from morphjax.sensitivity import case_function
 from morphjax.studies import atr42
 
 VARIABLES = tuple(design.Variable(f"{kind}.0.angle", *atr42.BOUNDS[kind]) for kind in ("fold", "shear", "twist"))
 FLIGHT = ("flight.speed", "flight.density", "flight.mach", "flight.weight", "flight.load_factor")
-REPORT = ("aero.induced_drag", "aero.viscous_drag", "aero.CL", "alpha")
+REPORT = ("aero.induced_drag", "aero.viscous_drag", "aero.CL", "alpha", "nodes.position", "nodes.rotation")
 STRAIGHT = (0.0, 0.0, 0.0)
 TOL, MAXITER = 1e-5, 60  # KKT residual of the scaled problem; outer iterations per optimisation
 FEASIBLE = 1e-6  # largest scaled constraint violation counted as feasible
-SHAPE_POINTS = 3  # the first, the first cruise and the last point
 
 
 class Checkpoint:
@@ -110,20 +109,49 @@ def _point_values(rows):
     return {"drag": [r["aero.drag"] for r in one_g], "rbm": [r["root.bending_moment"] for r in dive],
             "cl_min": [min(c) for c in cl], "cl_max": [max(c) for c in cl],
             "cl_min_dive": [min(c) for c in cl_dive], "cl_max_dive": [max(c) for c in cl_dive],
-            "induced_drag": [r["aero.induced_drag"] for r in one_g], "viscous_drag": [r["aero.viscous_drag"] for r in one_g],
+            "induced_drag": [r["aero.induced_drag"] for r in one_g],
+            "viscous_drag": [r["aero.viscous_drag"] for r in one_g],
             "alpha": [r["alpha"] for r in one_g], "converged": all(r["converged"] for r in rows)}
 
 
+def _array(row, path, n):
+    """The (n, 3) entries path.i.j of an output row, as nested lists."""
+    return [[row[f"{path}.{i}.{j}"] for j in range(3)] for i in range(n)]
+
+
+def _shape(row, quick, winglet):
+    """Beam line, leading and trailing edge (m) of a deformed wing at its nodes, root to tip, from an output row
+    with nodes.position and nodes.rotation: edge = x + (f - axis) R c0, c0 = (chord, 0, 0) the node's
+    undeformed streamwise chord. At the fold hinge the winglet's root chord lies on the hinge axis, so the
+    chain's node there carries it too."""
+    chords = list(atr42.chord(atr42.wing_nodes(quick))) + ([atr42.WINGLET_TAPER * atr42.TIP_CHORD] if winglet else [])
+    x = np.array(_array(row, "nodes.position", len(chords)))
+    c = np.einsum("nij,nj->ni", np.asarray(exp_so3(jnp.asarray(_array(row, "nodes.rotation", len(chords))))),
+                  np.stack([chords, np.zeros(len(chords)), np.zeros(len(chords))], axis=1))
+    return {"beam": x.tolist(), "leading_edge": (x - atr42.AXIS * c).tolist(),
+            "trailing_edge": (x + (1 - atr42.AXIS) * c).tolist()}
+
+
+def shape_points(n, quick):
+    """The points drawn in 3-D: the first, the first cruise and the last."""
+    return sorted({0, _first_cruise(quick), n - 1})
+
+
 def original_wing(points, quick):
-    """The wing without winglet at every point: 1 g and dive analyses in one vmapped solve."""
+    """The wing without winglet at every point: 1 g and dive analyses in one vmapped solve; its shapes at the
+    `shape_points`."""
     cases = [atr42.case(k, winglet=False, dive=d, quick=quick) for k in points for d in (False, True)]
-    n_el = build_model(load_case(cases[0])).topology.n_elements
-    outputs = ["aero.drag", "root.bending_moment", *REPORT] + [f"aero.panels.cl.{i}" for i in range(n_el)]
+    topology = build_model(load_case(cases[0])).topology
+    outputs = ["aero.drag", "root.bending_moment", *REPORT[:4]]
+    outputs += [f"aero.panels.cl.{i}" for i in range(topology.n_elements)]
+    outputs += [f"nodes.{q}.{i}.{j}" for q in ("position", "rotation") for i in range(topology.n_chain)
+                for j in range(3)]
     f = case_function(cases[0], FLIGHT, outputs, with_status=True)
     P = np.array([[f_case["flight"][p.split(".")[1]] for p in FLIGHT] for f_case in cases])
     Y, status = jax.jit(jax.vmap(f))(jnp.asarray(P))
     rows = [dict(zip(outputs, map(float, y))) | {"converged": bool(c)} for y, c in zip(Y, status.converged)]
-    return _point_values(rows)
+    shapes = {str(k): _shape(rows[2 * k], quick, False) for k in shape_points(len(points), quick)}
+    return _point_values(rows) | {"shapes": shapes}
 
 
 def mission_table(quick):
@@ -140,19 +168,6 @@ def mission_table(quick):
 
 def _first_cruise(quick):
     return atr42.QUICK_POINTS.index(atr42.FIRST_CRUISE) if quick else atr42.FIRST_CRUISE
-
-
-def _solve_state(case):
-    """The converged aeroelastic state of a case (for the shapes)."""
-    c = load_case(case)
-    model = build_model(c)
-    topology, config, params = api.aeroelastic_problem(c, model)
-    sol = solve_aeroelastic(topology, config, params, api.solver_options(c))
-    x_end, c_end = aero.geometry.element_ends(sol.state.x, sol.state.R, params.surface)
-    axis = params.surface.axis[..., None]
-    flat = lambda a: np.asarray(a).reshape(-1, 3).tolist()  # noqa: E731  element ends, root to tip
-    return {"beam": flat(x_end), "leading_edge": flat(x_end - axis * c_end),
-            "trailing_edge": flat(x_end + (1 - axis) * c_end)}
 
 
 def _loads(points, quick, schedule):
@@ -280,15 +295,17 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
     mirror = step("mirrored fold", mirrored)
 
     def shapes():
-        shown = sorted({0, cruise, n - 1})[:SHAPE_POINTS]
-        out = {"original": {str(k): _solve_state(atr42.case(k, winglet=False, quick=quick)) for k in shown}}
+        problem = _problem(points, quick, np.zeros(n), rbm_allow)
+        out = {}
         for name, angles in (("morphing", schedule), ("fixed_flight", [fixed["fixed_flight"]["angles"]] * n),
                              ("fixed_cruise", [fixed["fixed_cruise"]["angles"]] * n)):
-            out[name] = {str(k): _solve_state(atr42.case(k, angles[k], quick=quick)) for k in shown}
+            out[name] = {str(k): _shape(problem.outputs(np.asarray(angles[k]), P=problem.P[2 * k:2 * k + 1])[0],
+                                        quick, True) for k in shape_points(n, quick)}
         return out
-    shape = step("shapes", shapes)
+    shape = {"original": original["shapes"]} | step("shapes", shapes)
     bar.close()
 
+    original = {k: v for k, v in original.items() if k != "shapes"}
     cases = {"original": original | {"angles": None, "kkt": None},
              "morphing": evaluation["morphing"] | {"angles": schedule, "kkt": [m["kkt"] for m in morphing],
                                                    "starts": [m["starts"] for m in morphing]}}
