@@ -153,15 +153,16 @@ def winglet_command(args):
 def compilation_cache():
     """Keep JAX's persistent compilation cache for this process (the command's own choice; the library never
     sets it): in $MORPHJAX_CACHE, default $XDG_CACHE_HOME/morphjax/jax (~/.cache/morphjax/jax);
-    MORPHJAX_CACHE=off turns it off. A repeated run of the same mesh then skips its compilations."""
-    path = os.environ.get("MORPHJAX_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "morphjax", "jax")
-    if path.lower() in ("off", "0", "none", "false"):
-        return None
+    MORPHJAX_CACHE=off turns it off; a cache the process already uses (the command called from Python) is
+    left as it is. A repeated run of the same mesh then skips its compilations (those over JAX's default
+    `jax_persistent_cache_min_compile_time_secs`, 1 s)."""
     import jax
 
+    path = os.environ.get("MORPHJAX_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "morphjax", "jax")
+    if path.lower() in ("off", "0", "none", "false") or jax.config.jax_compilation_cache_dir:
+        return jax.config.jax_compilation_cache_dir
     jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     return path
 
 

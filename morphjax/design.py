@@ -23,6 +23,7 @@ from typing import NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tqdm.auto import tqdm
 
 from morphjax import api
 from morphjax.case import CaseError, load_case
@@ -30,6 +31,7 @@ from morphjax.equilibrium import AeroelasticState, initial_state
 from morphjax.model import build_model
 from morphjax.optimize import MMAOptions, minimize, minimize_jax, to_result
 from morphjax.sensitivity import case_function, case_value, with_values
+from morphjax.sweep import sharded
 
 __all__ = ["Analysis", "Bound", "DesignProblem", "DesignResult", "Variable", "SVANBERG", "solve_independent"]
 
@@ -290,14 +292,28 @@ class DesignProblem:
                                    self._starts)
         return [dict(zip(self.outputs_paths, map(float, y))) | {"converged": bool(c)} for y, c in zip(Y, converged)]
 
-    def solve(self, x0=None, method="gcmma", tol=1e-6, maxiter=100, options=SVANBERG, verbose=False):
-        """Optimise from x0 (case units; default the first analysis's values): a `DesignResult`."""
+    def solve(self, x0=None, method="gcmma", tol=1e-6, maxiter=100, options=SVANBERG, verbose=False, progress=False):
+        """Optimise from x0 (case units; default the first analysis's values): a `DesignResult`. progress: a
+        tqdm bar over the optimiser's evaluations (objective shown), or a description string for it."""
         u0 = self.to_u(self.x0 if x0 is None else x0)
         f0 = float(self.values(u0)[0])
         if not np.isfinite(f0):
             raise CaseError("a solve failed at the starting design; no optimisation (solve the cases to see why)")
-        res = minimize(self.values, u0, (-1.0, 1.0), method=method, tol=tol, maxiter=maxiter,
-                       f_scale=1.0 / max(abs(f0), 1e-300), options=options, verbose=verbose)
+        values = self.values
+        if progress:
+            bar = tqdm(desc=progress if isinstance(progress, str) else "GCMMA", unit="eval", leave=False)
+
+            def values(u):
+                out = self.values(u)
+                bar.update(1)
+                bar.set_postfix(objective=f"{float(out[0]):.6g}")
+                return out
+        try:
+            res = minimize(values, u0, (-1.0, 1.0), method=method, tol=tol, maxiter=maxiter,
+                           f_scale=1.0 / max(abs(f0), 1e-300), options=options, verbose=verbose)
+        finally:
+            if progress:
+                bar.close()
         return self._result(res)
 
     def _result(self, res):
@@ -310,8 +326,10 @@ class DesignProblem:
 def solve_independent(problems, starts=None, batched=False, tol=1e-6, maxiter=100, options=SVANBERG):
     """Optimise many independent problems of one family (the same variables, objective, constraint rows and
     weights; other parameter values), e.g. one design per flight point. starts: x0 per problem (case units).
-    batched: all at once as one `jax.vmap` of `optimize.minimize_jax` (every problem iterates until the last
-    one stops); otherwise one host-loop `minimize` after another. Returns a list of `DesignResult`s."""
+    batched: all at once as one `jax.vmap` of `optimize.minimize_jax`, sharded over the devices (every problem
+    of a device's share iterates until the last one stops; on a CPU slower than the loop, see
+    benchmarks/results/winglet.md); otherwise one host-loop `minimize` after another. Returns a list of
+    `DesignResult`s."""
     first = problems[0]
     for p in problems[1:]:
         if (p._one is not first._one or p.rows != first.rows or not np.array_equal(p.weights, first.weights)
@@ -331,7 +349,15 @@ def solve_independent(problems, starts=None, batched=False, tol=1e-6, maxiter=10
 
 
 def _batched_minimize(problem, U0, P, f_scale, tol, maxiter, options):
-    run = jax.jit(jax.vmap(lambda u0, p, fs: minimize_jax(lambda u, p: problem.values(u, p), u0, (-1.0, 1.0),
-                                                          args=(p,), tol=tol, maxiter=maxiter, f_scale=fs,
-                                                          options=options)))
-    return run(U0, P, f_scale)
+    """`minimize_jax` of every problem at once: vmapped, and sharded over all devices (`sweep.sharded`; the
+    batch padded with copies of its last problem to a multiple of the device count)."""
+    def one(args):
+        u0, p, fs = args
+        return minimize_jax(lambda u, p: problem.values(u, p), u0, (-1.0, 1.0), args=(p,), tol=tol, maxiter=maxiter,
+                            f_scale=fs, options=options)
+
+    n, devices = U0.shape[0], jax.devices()
+    pad = -n % len(devices)
+    args = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), (U0, P, f_scale))
+    out = sharded(one, devices)(args)
+    return jax.tree_util.tree_map(lambda a: a[:n], out)

@@ -301,8 +301,8 @@ def test_morphing_together_with_the_load_reaches_the_same_equilibrium():
 
 
 def test_failed_path_solve_is_reported_not_raised():
-    """The HALE wing twisted 12 deg (wash-in) and trimmed to 467 N within max_alpha = 4 deg converges, but
-    the less twisted wings along the energy path cannot make that lift there: `solve_case(...,
+    """The HALE wing twisted 12 deg (wash-in) and trimmed to 467 N within max_alpha = 3.5 deg converges, but
+    the less twisted wing at the first Gauss point of the energy path needs 3.89 deg for that lift: `solve_case(...,
     raise_on_failure=False)` used to raise ConvergenceError; now work and energy are None and a warning says
     why (`actuation_energy`, which is asked for the path itself, still raises). The same wing reports section
     cl beyond the polar's range, and Mach above 0.7 when flown at 0.75 (only then)."""
@@ -311,9 +311,9 @@ def test_failed_path_solve_is_reported_not_raised():
     from morphjax.studies import hale
 
     case = hale.case(2.0, weight=467.0) | {"twist": [{"elements": [0, 15], "angle": 12.0}]}
-    case["solver"] |= {"max_alpha": 4.0, "energy_points": 2}
+    case["solver"] |= {"max_alpha": 3.5, "energy_points": 2}
     r = solve_case(case, raise_on_failure=False)
-    assert r["converged"] and abs(r["alpha"]) < 4.0
+    assert r["converged"] and abs(r["alpha"]) < 3.5
     twist = r["morphing"]["twist"][0]
     assert twist["work"] is None and twist["energy"] is None and math.isfinite(twist["moment"])
     assert any(w.startswith("morphing: no work or energy (a solve along the morphing path did not converge")

@@ -244,8 +244,8 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
     cruise = _first_cruise(quick)
     fixed = {}
     for name, w in (("fixed_flight", weights), ("fixed_cruise", np.eye(n)[cruise])):
-        fixed[name] = step(name, lambda w=w: _summary(_problem(points, quick, w, rbm_allow).solve(STRAIGHT, tol=TOL,
-                                                                                                    maxiter=MAXITER)))
+        fixed[name] = step(name, lambda w=w, name=name: _summary(_problem(points, quick, w, rbm_allow).solve(
+            STRAIGHT, tol=TOL, maxiter=MAXITER, progress=progress and f"GCMMA {name}")))
     morphing = []
     for k in points:
         def optimise(k=k):
@@ -253,7 +253,9 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
             starts = {"straight": STRAIGHT, "fixed_flight": fixed["fixed_flight"]["angles"]}
             if k > 0:
                 starts["previous"] = morphing[k - 1]["angles"]
-            found = {name: _summary(problem.solve(x0, tol=TOL, maxiter=MAXITER)) for name, x0 in starts.items()}
+            found = {name: _summary(problem.solve(x0, tol=TOL, maxiter=MAXITER,
+                                                  progress=progress and f"GCMMA point {k + 1} from {name}"))
+                     for name, x0 in starts.items()}
             best = min(found, key=lambda s: (found[s]["max_violation"] > FEASIBLE,
                                              found[s]["objective"] if found[s]["max_violation"] <= FEASIBLE
                                              else found[s]["max_violation"]))
