@@ -211,7 +211,7 @@ def morphed_hale_cases(outdir):
         nonlinear = solve_aeroelastic(topology, config, small, options).state
         tip = topology.tip
         ratio = float((nonlinear.x[tip, 2] - base.x[tip, 2]) / (linear.x[tip, 2] - base.x[tip, 2]))
-        rows.append(_row(f"HALE {name}, {speed:g} m/s, q/100", "tip dz nonlinear / linear", ratio, 1.0, 5e-3))
+        rows.append(_row(f"HALE {name}, {speed:g} m/s, q/100", "tip dz nonlinear / linear", ratio, 1.0, 2e-4))
         r = solve_case(hale.case(2.0, speed=speed) | mechanism)
         x = np.array(r["nodes"]["position"])
         rows.append(_info(f"HALE {name}, {speed:g} m/s", "tip z (m)", x[-1, 2]))

@@ -253,7 +253,8 @@ def test_path_between_two_morph_states_and_flight_points():
 @pytest.mark.parametrize("name", ["folded 30 deg", "sheared 20 deg + twisted -5 deg"])
 def test_morphed_hale_wing_tends_to_its_linear_limit(name):
     """Paper section 8 (Fig. 6): the morphed HALE wings; at 1/100 of the dynamic pressure the deflection from
-    the unloaded morphed shape equals the linearised response within 0.5% (measured: 2e-5 and 2e-6)."""
+    the unloaded morphed shape equals the linearised response within 2e-4 (measured: 2e-5 and 2e-6; the
+    aerodynamic stiffness alone is 0.4% of the response, so a tangent without it fails here)."""
     from morphjax.api import aeroelastic_problem, solver_options
     from morphjax.equilibrium import linear_response, solve_aeroelastic
     from morphjax.studies import hale
@@ -268,7 +269,7 @@ def test_morphed_hale_wing_tends_to_its_linear_limit(name):
     assert bool(nonlinear.status.converged)
     tip = topology.tip
     dz_nonlinear, dz_linear = (float(s.x[tip, 2] - base.x[tip, 2]) for s in (nonlinear.state, linear))
-    assert dz_nonlinear == pytest.approx(dz_linear, rel=5e-3)
+    assert dz_nonlinear == pytest.approx(dz_linear, rel=2e-4)
     assert abs(dz_linear) > 1e-3  # a real deflection, not round-off
 
 
