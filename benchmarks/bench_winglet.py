@@ -1,5 +1,5 @@
 """Winglet-study benchmark (issue 14): the whole ATR 42 study (`morphjax winglet`, full and --quick, each in
-a fresh process from a cold compilation cache, compilation included) and the per-point morphing
+a fresh process without a compilation cache, compilation included) and the per-point morphing
 optimisations from the straight winglet, one after another (host-loop GCMMA) against all at once (one
 `jax.vmap` of `minimize_jax`). Writes benchmarks/results/winglet.json and .md.
 Run: .venv/bin/python benchmarks/bench_winglet.py [--skip-full]
@@ -25,9 +25,9 @@ ROOT = Path(__file__).parent.parent
 
 
 def timed_study(quick):
-    """Wall time (s) of `morphjax winglet` in a fresh process with an empty compilation cache, and its load."""
+    """Wall time (s) of `morphjax winglet` in a fresh process without a compilation cache, and its load."""
     with tempfile.TemporaryDirectory() as tmp:
-        env = os.environ | {"MORPHJAX_CACHE": os.path.join(tmp, "cache")}
+        env = {k: v for k, v in os.environ.items() if k != "MORPHJAX_CACHE"}
         cmd = [sys.executable, "-m", "morphjax.cli", "winglet", "-o", os.path.join(tmp, "out")]
         cmd += ["--quick"] if quick else []
         load = os.getloadavg()[0]
@@ -47,7 +47,8 @@ def independent(quick=True):
     problems = [winglet._problem([k], quick, [1.0], allow) for k in points]
     out = {}
     for batched in (False, True):
-        design.solve_independent(problems[:2], batched=batched, tol=winglet.TOL, maxiter=2)  # compile
+        # compile: the same problems and iteration limit (minimize_jax is compiled per maxiter and batch size)
+        design.solve_independent(problems, batched=batched, tol=winglet.TOL, maxiter=winglet.MAXITER)
         load = os.getloadavg()[0]
         t0 = time.perf_counter()
         res = design.solve_independent(problems, batched=batched, tol=winglet.TOL, maxiter=winglet.MAXITER)

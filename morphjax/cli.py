@@ -151,16 +151,14 @@ def winglet_command(args):
 
 
 def compilation_cache():
-    """Keep JAX's persistent compilation cache for this process (the command's own choice; the library never
-    sets it): in $MORPHJAX_CACHE, default $XDG_CACHE_HOME/morphjax/jax (~/.cache/morphjax/jax);
-    MORPHJAX_CACHE=off turns it off; a cache the process already uses (the command called from Python) is
-    left as it is. A repeated run of the same mesh then skips its compilations (those over JAX's default
-    `jax_persistent_cache_min_compile_time_secs`, 1 s)."""
+    """JAX's persistent compilation cache for this process, opt-in: MORPHJAX_CACHE=DIR keeps it in DIR (a
+    repeated run of the same meshes then skips their compilations); a cache the process already uses (the
+    command called from Python) is left as it is. Not on by default: on jaxlib 0.10 (CPU) serialising some
+    of the solver's executables into the cache aborted the process in the test suite."""
     import jax
 
-    path = os.environ.get("MORPHJAX_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "morphjax", "jax")
-    if path.lower() in ("off", "0", "none", "false") or jax.config.jax_compilation_cache_dir:
+    path = os.environ.get("MORPHJAX_CACHE", "")
+    if not path or path.lower() in ("off", "0", "none", "false") or jax.config.jax_compilation_cache_dir:
         return jax.config.jax_compilation_cache_dir
     jax.config.update("jax_compilation_cache_dir", path)
     return path
