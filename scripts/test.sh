@@ -1,7 +1,21 @@
 #!/usr/bin/env bash
 # Set up the environment, lint (ruff, configured in pyproject.toml), then run the whole test suite.
+# Without arguments each test file runs in its own pytest process: in one long process (337 tests) XLA:CPU
+# aborted while compiling a program in tests/test_morphing.py, which passes in a process of its own
+# (jaxlib 0.10). With arguments, one pytest run of those arguments.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 .venv/bin/ruff check morphjax tests benchmarks
-exec .venv/bin/python -m pytest "$@"
+if [ "$#" -gt 0 ]; then
+  exec .venv/bin/python -m pytest "$@"
+fi
+failed=()
+for file in tests/test_*.py; do
+  .venv/bin/python -m pytest "$file" || failed+=("$file")
+done
+if [ "${#failed[@]}" -gt 0 ]; then
+  echo "test files with failures: ${failed[*]}"
+  exit 1
+fi
+echo "all test files passed"
