@@ -17,8 +17,8 @@ from morphjax.sweep import sweep
 
 STIFFNESS = (1e6, 1e7, 1e8, 1e9, 1e10, 1e12)  # EA = GA_chord = GA_normal (N)
 # (alpha deg, EA): (untrimmed lift N, tip position m) of the 20-element HALE wing, computed with the solver as it
-# was before this issue (commit 18d4cc1: steps 4, tolerance 1e-12, no stall rule); the trimmed wings were
-# trimmed to that lift and reached the same tip to 2e-14 m.
+# was before this issue (commit 18d4cc1: steps 4, tolerance 1e-12, no stall rule, the panels' induced drag not
+# yet a structural load); the trimmed wings were trimmed to that lift and reached the same tip to 2e-14 m.
 BEFORE = {
     (2.0, 1e6): (244.88215918478238, [0.023223966245510524, 15.614056183070426, 3.2658611757872706]),
     (2.0, 1e7): (244.88493736861307, [0.023262029487926016, 15.614287416678936, 3.264949059728234]),
@@ -59,11 +59,15 @@ def solve(c, start=None):
 @pytest.mark.parametrize("alpha", [2.0, 4.0])
 def test_newton_iterations_do_not_depend_on_the_axial_and_shear_stiffness(alpha, trimmed):
     """Issue 13's table: one continuation step and at most 8 Newton iterations for EA = GA from 1e6 to 1e12 N
-    (before: 9 to 50 iterations, up to 3 steps), the tip where it was (1e-6 relative). Measured: 4 to 6."""
+    (before: 9 to 50 iterations, up to 3 steps), with the default loads and with the loads of 18d4cc1 (no
+    induced-drag load), where the tip is where it was (1e-6 relative). Measured: 4 to 6."""
     for ea in STIFFNESS:
         lift, tip = BEFORE[(alpha, ea)]
-        sol = solve(default_case(alpha, ea, weight=lift if trimmed else 0.0))
-        assert int(sol.status.steps) == 1 and int(sol.status.iterations) <= 8, (ea, sol.status)
+        case = default_case(alpha, ea, weight=lift if trimmed else 0.0)
+        for induced_drag_load in (True, False):
+            case["aero"] |= {"induced_drag_load": induced_drag_load}
+            sol = solve(case)
+            assert int(sol.status.steps) == 1 and int(sol.status.iterations) <= 8, (ea, sol.status)
         np.testing.assert_allclose(sol.state.x[20], tip, rtol=1e-6, atol=0)
         if trimmed:
             assert float(sol.state.alpha) == pytest.approx(np.radians(alpha), rel=1e-8)
