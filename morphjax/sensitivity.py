@@ -141,7 +141,7 @@ def case_function(source, inputs, outputs, with_status=False):
             result |= {"alpha": jnp.degrees(solution.state.alpha), "aero": api.aero_result(solution.aero)}
         if api.morphing(case):
             angles = api.case_angles(traced)
-            moments, _ = api.mechanism_moments(model, model.beam, solution.state, angles)
+            moments, reaction = api.mechanism_moments(model, model.beam, solution.state, angles)
             path = {}
             if energy:
                 start = MechanismAngles(*(jnp.zeros_like(a) for a in angles))
@@ -151,6 +151,8 @@ def case_function(source, inputs, outputs, with_status=False):
                                           **({"work": path[kind][0][k], "energy": path[kind][1][k]} if path else {})}
                                          for k in range(len(moments[i]))]
                                   for i, kind in enumerate(("fold", "shear", "twist"))}
+            for entry, r in zip(result["morphing"]["fold"], reaction):
+                entry["reaction"] = r
         return result, solution.status, solution.state
 
     shapes, _, _ = jax.eval_shape(results, x0)

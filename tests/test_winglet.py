@@ -64,13 +64,20 @@ def test_morphing_beats_both_fixed_winglets(study):
 
 
 def test_reported_points_resolve(study):
-    """A reported number is what `solve_case` gives for `atr42.case(point, angles, dive)`."""
-    cases = study[1]["cases"]
+    """A reported number is what `solve_case` gives for `atr42.case(point, angles, dive)`: drag, RBM, the
+    actuation moments and the tip forces."""
+    cases, loads = study[1]["cases"], study[1]["loads"]
     k = 1
     angles = cases["morphing"]["angles"][k]
     one_g = solve_case(atr42.case(k, angles, quick=True))
     dive = solve_case(atr42.case(k, angles, dive=True, quick=True))
     assert one_g["aero"]["drag"] == pytest.approx(cases["morphing"]["drag"][k], rel=1e-8)
+    m = one_g["morphing"]
+    for kind in ("fold", "shear", "twist"):
+        assert m[kind][0]["moment"] == pytest.approx(loads[f"{kind}_moment"][k], rel=1e-8)
+    force, a = np.array(m["fold"][0]["reaction"][:3]), np.radians(one_g["alpha"])
+    assert force[0] == pytest.approx(loads["tip_force_chord"][k], rel=1e-8)
+    assert force @ [-np.sin(a), 0.0, np.cos(a)] == pytest.approx(loads["tip_force_lift"][k], rel=1e-8)
     assert dive["root"]["bending_moment"] == pytest.approx(cases["morphing"]["rbm"][k], rel=1e-8)
     original = solve_case(atr42.case(k, winglet=False, dive=True, quick=True))
     assert original["root"]["bending_moment"] == pytest.approx(cases["original"]["rbm"][k], rel=1e-8)

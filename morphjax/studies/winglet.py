@@ -40,7 +40,8 @@ from morphjax.studies import atr42
 
 VARIABLES = tuple(design.Variable(f"{kind}.0.angle", *atr42.BOUNDS[kind]) for kind in ("fold", "shear", "twist"))
 FLIGHT = ("flight.speed", "flight.density", "flight.mach", "flight.weight", "flight.load_factor")
-REPORT = ("aero.induced_drag", "aero.viscous_drag", "aero.CL", "alpha", "nodes.position", "nodes.rotation")
+REPORT = ("aero.induced_drag", "aero.viscous_drag", "aero.CL", "alpha", "nodes.position", "nodes.rotation",
+          "morphing.fold.0.moment", "morphing.shear.0.moment", "morphing.twist.0.moment", "morphing.fold.0.reaction")
 STRAIGHT = (0.0, 0.0, 0.0)
 TOL, MAXITER = 1e-5, 60  # KKT residual of the scaled problem; outer iterations per optimisation
 FEASIBLE = 1e-6  # largest scaled constraint violation counted as feasible
@@ -170,18 +171,15 @@ def _first_cruise(quick):
     return atr42.QUICK_POINTS.index(atr42.FIRST_CRUISE) if quick else atr42.FIRST_CRUISE
 
 
-def _loads(points, quick, schedule):
+def _loads(rows):
     """Actuation moments (N m) and the hinge reaction on the winglet (tip forces, N: in the lift direction
-    and along the wing chord, body x; ATR42.md decision 7) of the morphing schedule at 1 g."""
+    and along the wing chord, body x; ATR42.md decision 7) from the 1 g output rows of a schedule."""
     out = {k: [] for k in ("fold_moment", "shear_moment", "twist_moment", "tip_force_lift", "tip_force_chord")}
-    for k, angles in zip(points, schedule):
-        r = api.solve_case(atr42.case(k, angles, quick=quick))
-        m = r["morphing"]
-        force = np.asarray(m["fold"][0]["reaction"][:3])
+    for r in rows:
+        force = np.array(_vector(r, "morphing.fold.0.reaction")[:3])
         a = np.radians(r["alpha"])
-        out["fold_moment"].append(m["fold"][0]["moment"])
-        out["shear_moment"].append(m["shear"][0]["moment"])
-        out["twist_moment"].append(m["twist"][0]["moment"])
+        for kind in ("fold", "shear", "twist"):
+            out[f"{kind}_moment"].append(r[f"morphing.{kind}.0.moment"])
         out["tip_force_lift"].append(float(force @ np.array([-np.sin(a), 0.0, np.cos(a)])))
         out["tip_force_chord"].append(float(force[0]))
     return out
@@ -273,6 +271,7 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
             for k, a in zip(points, angles):
                 rows += problem.outputs(np.asarray(a), P=problem.P[2 * k:2 * k + 2])
             evaluation[name] = _point_values(rows)
+        evaluation["loads"] = _loads(rows[0::2])  # the morphing schedule's
         return evaluation
     evaluation = step("evaluation", evaluate)
 
@@ -283,7 +282,7 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
             "skin_stiffness": k_skin}
         result["shear_with_skin_paper"] = actuation(points, quick, schedule, k_paper, ("shear",))["shear"] | {
             "skin_stiffness": k_paper}
-        return {"actuation": result, "loads": _loads(points, quick, schedule)}
+        return {"actuation": result}
     energy = step("actuation energy", energies)
 
     def mirrored():  # the fixed "flight" winglet with the opposite fold: how much the fold's sign matters
@@ -321,7 +320,7 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
         "quick": quick, "wing": wing_table(quick), "mission": table, "weights": weights.tolist(),
         "rbm_allow": rbm_allow,
         "rbm_allow_per_point": [(1 + atr42.RBM_INCREASE) * r for r in original["rbm"]],
-        "cases": cases, "transitions": transition_labels(n), **energy, "shapes": shape,
+        "cases": cases, "transitions": transition_labels(n), **energy, "loads": evaluation["loads"], "shapes": shape,
         "decisions": decisions(), "mirrored_fold": mirror,
         "timing": {"total_s": time.perf_counter() - t_start, "pieces": pieces, "machine": _machine(),
                    "resumed": bool(resume)},
