@@ -83,11 +83,14 @@ def test_B2_tip_moment_circle(cantilever, k, follower):
 
 @pytest.mark.parametrize("load,ref", sorted(beams.BEND45.items()))
 def test_B3_bend45(load, ref):
-    """REFERENCES.md B3: every tip coordinate within 1.5% of Simo & Vu-Quoc's ("about 1%"; measured 1.25% on x
-    at P = 600, 0.99% on z at 300); 1% of the radius allowed 6% on x. With GJ = 8.333e5 (the other torsion
-    constant) x is 5% off and this fails."""
+    """REFERENCES.md B3: the tip within 1% of Simo & Vu-Quoc's (measured 0.63% at P = 600, 0.69% at 300) and
+    every coordinate within 1.5% ("about 1%"; measured 1.25% on x at P = 600, 0.99% on z at 300; the mesh
+    is not the cause: 16 and 32 elements give 1.42% and 1.46% on x); 1% of the radius allowed 6% on x.
+    With GJ = 8.333e5 (the other torsion constant) x is 5% off and this fails."""
     r = solve_case(beams.bend45_case(load))
-    err = np.abs(np.array(r["tip"]["position"]) - ref) / np.abs(ref)
+    tip = np.array(r["tip"]["position"])
+    assert np.linalg.norm(tip - ref) <= 1e-2 * np.linalg.norm(ref)
+    err = np.abs(tip - ref) / np.abs(ref)
     assert err.max() <= 1.5e-2, err
 
 
