@@ -65,22 +65,31 @@ def _positive(value, what):
 class Segment(_Strict):
     """One straight (or polyline) piece of the beam reference line with its section properties."""
 
-    start: Optional[Vec3] = None
-    end: Optional[Vec3] = None
-    points: Optional[Annotated[list[Vec3], Field(min_length=2, max_length=MAX_ELEMENTS + 1)]] = None
-    elements: Optional[Annotated[Int, Field(ge=1, le=MAX_ELEMENTS)]] = None
-    chord: Distribution = 1.0
-    axis: Distribution = 0.5
-    twist: Distribution = 0.0
-    up: Vec3 = [0.0, 0.0, 1.0]
-    EA: Optional[Distribution] = None
-    GA_chord: Optional[Distribution] = None
-    GA_normal: Optional[Distribution] = None
-    GJ: Optional[Distribution] = None
-    EI_flap: Optional[Distribution] = None
-    EI_edge: Optional[Distribution] = None
+    start: Optional[Vec3] = Field(None, description=(
+        "m, body frame: the segment's first point; omitted: where the previous segment ended (the first "
+        "segment: the root, [0, 0, 0])"))
+    end: Optional[Vec3] = Field(None, description="m, body frame: the segment's last point (or give points)")
+    points: Optional[Annotated[list[Vec3], Field(min_length=2, max_length=MAX_ELEMENTS + 1)]] = Field(
+        None, description="m, body frame: a polyline [[x, y, z], ...] instead of start/end (e.g. a curved beam)")
+    elements: Optional[Annotated[Int, Field(ge=1, le=MAX_ELEMENTS)]] = Field(None, description=(
+        "number of beam elements (and aerodynamic strips); with points: default one per polyline piece, else "
+        "a multiple of the pieces, each divided equally"))
+    chord: Distribution = Field(1.0, description="m, > 0; a number, or [root, tip] for a linear taper")
+    axis: Distribution = Field(0.5, description=(
+        "the beam's position on the chord as a fraction from the leading edge, in [0, 1]; or [root, tip]"))
+    twist: Distribution = Field(0.0, description="deg, geometric incidence (nose up), in (-90, 90); or [root, tip]")
+    up: Vec3 = Field([0.0, 0.0, 1.0], description=(
+        "the section normal direction (body frame), made orthogonal to the segment's tangent"))
+    EA: Optional[Distribution] = Field(None, description="N, axial stiffness; a number or [root, tip]")
+    GA_chord: Optional[Distribution] = Field(None, description="N, shear stiffness along the chord")
+    GA_normal: Optional[Distribution] = Field(None, description="N, shear stiffness along the section normal")
+    GJ: Optional[Distribution] = Field(None, description="N m^2, torsional stiffness")
+    EI_flap: Optional[Distribution] = Field(None, description="N m^2, bending stiffness out of the chord plane")
+    EI_edge: Optional[Distribution] = Field(None, description="N m^2, bending stiffness in the chord plane")
     C: Optional[Annotated[list[Annotated[list[Real], Field(min_length=6, max_length=6)]],
-                          Field(min_length=6, max_length=6)]] = None
+                          Field(min_length=6, max_length=6)]] = Field(None, description=(
+        "the full 6x6 section stiffness (symmetric positive definite; strains: axial, shear chord, shear "
+        "normal; curvatures: torsion, flap, edge) instead of the six numbers"))
 
     @field_validator("chord", "EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")
     @classmethod
@@ -127,20 +136,26 @@ class Segment(_Strict):
 class Load(_Strict):
     """A concentrated load on a beam node (body frame); follower loads turn with the node."""
 
-    node: Int
-    force: Vec3 = [0.0, 0.0, 0.0]
-    moment: Vec3 = [0.0, 0.0, 0.0]
-    follower: Bool = False
+    node: Int = Field(description="node index along the chain from the root (0); negative counts from the tip")
+    force: Vec3 = Field([0.0, 0.0, 0.0], description="N, body frame")
+    moment: Vec3 = Field([0.0, 0.0, 0.0], description="N m, body frame")
+    follower: Bool = Field(False, description="true: the load turns with the node")
 
 
 class Flight(_Strict):
-    speed: Positive
-    density: Optional[Positive] = None
-    altitude: Optional[Annotated[Real, Field(ge=0.0, le=32000.0)]] = None  # m, ISA range
-    mach: Optional[Annotated[Real, Field(ge=0.0)]] = None
-    alpha: Real = 0.0
-    weight: Annotated[Real, Field(ge=0.0)] = 0.0
-    load_factor: Positive = 1.0
+    """The flight condition; without it a case is purely structural."""
+
+    speed: Positive = Field(description="m/s, true airspeed")
+    density: Optional[Positive] = Field(None, description="kg/m^3 (or give altitude)")
+    altitude: Optional[Annotated[Real, Field(ge=0.0, le=32000.0)]] = Field(None, description=(
+        "m, ISA (0 to 32 km): sets the density and, unless given, the Mach number"))
+    mach: Optional[Annotated[Real, Field(ge=0.0)]] = Field(None, description=(
+        "free-stream Mach number for Prandtl-Glauert, below 1; default: from the ISA speed of sound at the "
+        "altitude, else 0"))
+    alpha: Real = Field(0.0, description="deg, root angle of attack (the initial guess when trimming)")
+    weight: Annotated[Real, Field(ge=0.0)] = Field(0.0, description=(
+        "N, whole aircraft; > 0: alpha is trimmed so that the lift of both wings is load_factor x weight"))
+    load_factor: Positive = Field(1.0, description="the trimmed lift over the weight")
 
     @field_validator("alpha")
     @classmethod
@@ -166,17 +181,23 @@ class Flight(_Strict):
 
 
 class Aero(_Strict):
-    symmetric: Bool = True
-    viscous: Annotated[list[Real], Field(min_length=2, max_length=2)] = [0.0, 0.0]
-    wake_length: Optional[Positive] = None
-    reference_area: Optional[Positive] = None
+    """The vortex lattice and the section polar."""
+
+    symmetric: Bool = Field(True, description="true: the mirror image wing is modelled too (y -> -y)")
+    viscous: Annotated[list[Real], Field(min_length=2, max_length=2)] = Field([0.0, 0.0], description=(
+        "[C1, C2] of the section drag polar cd = C1 + C2 cl^2"))
+    wake_length: Optional[Positive] = Field(None, description=(
+        "m, length of the trailing vortex legs; default: semi-infinite (exact)"))
+    reference_area: Optional[Positive] = Field(None, description=(
+        "m^2, for the coefficients; default: the developed area of the unmorphed, unloaded panels, both wings "
+        "when symmetric"))
     induced_drag_load: bool = Field(True, description=(
         "each panel's Trefftz-plane induced drag (paper eq. 12) acts on the structure along the free stream at "
         "the panel's quarter chord (paper section 5); false: lift, viscous drag and moment only"))
 
 
 class _Mechanism(_Strict):
-    angle: Real
+    angle: Real = Field(description="deg, the prescribed mechanism angle, in (-180, 180)")
 
     @field_validator("angle")
     @classmethod
@@ -187,12 +208,15 @@ class _Mechanism(_Strict):
 
 
 class Fold(_Mechanism):
-    node: Int
+    """A hinge at an interior node about the undeformed chord direction there; positive: outboard part up."""
+
+    node: Int = Field(description="the hinge node (an interior node of the chain; negative counts from the tip)")
 
 
 class _SegmentMechanism(_Mechanism):
-    segment: Optional[Int] = None
-    elements: Optional[Annotated[list[Int], Field(min_length=2, max_length=2)]] = None
+    segment: Optional[Int] = Field(None, description="the index of the [[segment]] that morphs")
+    elements: Optional[Annotated[list[Int], Field(min_length=2, max_length=2)]] = Field(None, description=(
+        "[first, last] element indices that morph, instead of segment"))
 
     @model_validator(mode="after")
     def _one_target(self):
@@ -202,30 +226,45 @@ class _SegmentMechanism(_Mechanism):
 
 
 class Shear(_SegmentMechanism):
-    skin_stiffness: Annotated[Real, Field(ge=0.0)] = 0.0
+    """A sweep of the elements in the wing plane, ribs kept parallel to the flow; positive: swept back (the
+    outboard rib moves downstream). Every element of the segment sweeps by the angle."""
+
+    skin_stiffness: Annotated[Real, Field(ge=0.0)] = Field(0.0, description=(
+        "N m/rad, a linear skin restraint added to the shear actuation moment"))
 
 
 class Twist(_SegmentMechanism):
-    warping_stiffness: Annotated[Real, Field(ge=0.0)] = 0.0
+    """The relative rotation of the segment's end ribs about the beam axis, shared equally by its elements;
+    positive: nose up (wash-in)."""
+
+    warping_stiffness: Annotated[Real, Field(ge=0.0)] = Field(0.0, description=(
+        "N m/rad, a linear restraint added to the twist actuation moment"))
 
 
 class Solver(_Strict):
-    steps: Annotated[int, Field(ge=1)] = 1
-    tolerance: Positive = 1e-10
-    max_iterations: Annotated[int, Field(ge=1)] = 25
-    max_alpha: Annotated[float, Field(gt=0.0, le=90.0)] = 30.0  # deg, the largest trimmed angle of attack
-    energy_points: Annotated[int, Field(ge=1, le=64)] = 8  # Gauss points along a morphing path
-    # continuation of the morphing angles: "first" (the unloaded wing morphs, then the loads grow) or
-    # "together" (angles and loads grow with one parameter, as lambda in paper eq. 21)
-    morphing: Literal["first", "together"] = "first"
+    """Newton with load continuation (paper eq. 21); the defaults are the fast path."""
+
+    steps: Annotated[int, Field(ge=1)] = Field(1, description=(
+        "initial continuation steps (adapted automatically: halved on failure, doubled when fast)"))
+    tolerance: Positive = Field(1e-10, description=(
+        "the residual norm at convergence, relative to the load scale"))
+    max_iterations: Annotated[int, Field(ge=1)] = Field(25, description="Newton iterations per step")
+    max_alpha: Annotated[float, Field(gt=0.0, le=90.0)] = Field(30.0, description=(
+        "deg, the largest trimmed angle of attack"))
+    energy_points: Annotated[int, Field(ge=1, le=64)] = Field(8, description=(
+        "Gauss points along a morphing path (actuation work and energy)"))
+    morphing: Literal["first", "together"] = Field("first", description=(
+        '"first": the unloaded wing morphs (closed form), then the loads grow; "together": angles and loads '
+        "grow with one parameter, as lambda in paper eq. 21"))
 
 
 class Case(_Strict):
     """A whole case file."""
 
-    title: str = ""
-    rigid: Bool = False  # true: the structure does not deform (aerodynamics of the undeformed wing)
-    segment: Annotated[list[Segment], Field(min_length=1)]
+    title: str = Field("", description="free text, copied into the result")
+    rigid: Bool = Field(False, description="true: the structure does not deform (aerodynamics of the undeformed wing)")
+    segment: Annotated[list[Segment], Field(min_length=1)] = Field(description=(
+        "the beam reference line: a chain of segments from the root (node 0, clamped)"))
     load: list[Load] = []
     flight: Optional[Flight] = None
     aero: Aero = Aero()

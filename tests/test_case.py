@@ -5,13 +5,15 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from morphjax.api import solve_case
-from morphjax.case import CaseError, load_case, to_toml
+from morphjax import case_reference
+from morphjax.case import Case, CaseError, load_case, to_toml
 from morphjax.cli import main
 from morphjax.model import build_model
 from morphjax.studies import beams
@@ -264,3 +266,18 @@ def test_gradients_under_vmap():
         h = 1e-6
         fd = np.stack([(np.asarray(f(x + h * e)) - np.asarray(f(x - h * e))) / (2 * h) for e in np.eye(2)], 1)
         np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-10)
+
+
+def test_the_case_file_reference_page_is_what_the_schema_generates():
+    """docs/case-file.md cannot drift from the schema: it is `case_reference.markdown()`, and every key of
+    every table has a description (with its unit where it has one)."""
+    page = (Path(__file__).parent.parent / "docs" / "case-file.md").read_text()
+    assert page == case_reference.markdown(), "regenerate: python -m morphjax.case_reference > docs/case-file.md"
+    schema = Case.model_json_schema()
+    tables = [schema, *schema["$defs"].values()]
+    undocumented = [name for t in tables for name, p in t["properties"].items()
+                    if not p.get("description") and "$ref" not in p and "$ref" not in p.get("items", {})
+                    and not any("$ref" in q for q in p.get("anyOf", []))]
+    assert not undocumented, undocumented
+    for key in ("`speed`", "`EI_flap`", "`skin_stiffness`", "`induced_drag_load`", "`[[fold]]`", "`[solver]`"):
+        assert key in page

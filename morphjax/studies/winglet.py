@@ -139,8 +139,9 @@ def shape_points(n, quick):
 
 
 def original_wing(points, quick):
-    """The wing without winglet at every point: 1 g and dive analyses in one vmapped solve; its shapes at the
-    `shape_points`."""
+    """The wing without winglet at every point: 1 g and dive analyses, one compiled solve called per analysis
+    (on a CPU the solver takes a vmapped batch's points one after another anyway, and the batched program
+    compiles in about twice the time); its shapes at the `shape_points`."""
     cases = [atr42.case(k, winglet=False, dive=d, quick=quick) for k in points for d in (False, True)]
     topology = build_model(load_case(cases[0])).topology
     outputs = ["aero.drag", "root.bending_moment", *REPORT[:4]]
@@ -149,8 +150,11 @@ def original_wing(points, quick):
                 for j in range(3)]
     f = case_function(cases[0], FLIGHT, outputs, with_status=True)
     P = np.array([[f_case["flight"][p.split(".")[1]] for p in FLIGHT] for f_case in cases])
-    Y, status = jax.jit(jax.vmap(f))(jnp.asarray(P))
-    rows = [dict(zip(outputs, map(float, y))) | {"converged": bool(c)} for y, c in zip(Y, status.converged)]
+    solve = jax.jit(f)
+    rows = []
+    for p in P:
+        y, status = solve(jnp.asarray(p))
+        rows.append(dict(zip(outputs, map(float, y))) | {"converged": bool(status.converged)})
     shapes = {str(k): _shape(rows[2 * k], quick, False) for k in shape_points(len(points), quick)}
     return _point_values(rows) | {"shapes": shapes}
 
