@@ -9,9 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from morphjax.aero.weissinger import MACH_WARN
-from morphjax.rotations import skew
-from morphjax.structure.assembly import _element_arrays, element_stiffness
-from morphjax.structure.element import local_deformation
+from morphjax.structure.assembly import section_loads
 
 STRAIN_LIMIT = 0.03  # axial or shear strain of the linear local element (paper eq. 1: small strains)
 CL_LIMIT = 1.0  # |section cl| of the attached-flow polar cd = C1 + C2 cl^2 ([aero] viscous; paper eq. 13)
@@ -20,16 +18,9 @@ CL_LIMIT = 1.0  # |section cl| of the attached-flow polar cd = C1 + C2 cl^2 ([ae
 @partial(jax.jit, static_argnames="topology")
 def section_strains(topology, beam, state):
     """Axial and shear strains (n_el, 2 ends, 3) of every element at both end sections, in the section frame:
-    s(x) = C(x)^-1 E(x) K d (the end load K d carried to the section by E, see `element.local_stiffness`)."""
-    x1, x2, R1, R2, T0, l0, K = _element_arrays(topology, beam, element_stiffness(beam), state)
-
-    def one(x1, x2, R1, R2, T0, l0, K, C):
-        m = K @ local_deformation(x1, x2, R1 @ T0[0], R2 @ T0[1], l0)
-        arm = l0 * skew(jnp.array([1.0, 0.0, 0.0]))  # end 1: the end-2 load moved back by l0
-        E1 = jnp.block([[jnp.eye(3), jnp.zeros((3, 3))], [arm, jnp.eye(3)]])
-        return jnp.stack([jnp.linalg.solve(C[0], E1 @ m)[:3], jnp.linalg.solve(C[1], m)[:3]])
-
-    return jax.vmap(one)(x1, x2, R1, R2, T0, l0, K, beam.C)
+    s = C^-1 m, m the section's internal load (`assembly.section_loads`)."""
+    loads = section_loads(topology, beam, state)
+    return jnp.linalg.solve(beam.C, loads[..., None])[..., :3, 0]
 
 
 def mach_warning(mach):

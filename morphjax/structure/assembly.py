@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from morphjax.rotations import exp_so3, skew
-from morphjax.structure.element import force_and_tangent, local_stiffness, strain_energy
+from morphjax.structure.element import force_and_tangent, local_deformation, local_stiffness, strain_energy
 
 
 def element_stiffness(beam):
@@ -45,6 +45,22 @@ def internal_forces(topology, beam, stiffness, state):
     f = jnp.zeros(n, f_e.dtype).at[dofs].add(f_e)
     k = jnp.zeros((n, n), k_e.dtype).at[dofs[:, :, None], dofs[:, None, :]].add(k_e)
     return f, k
+
+
+def section_loads(topology, beam, state):
+    """Internal loads (n_el, 2 ends, 6) at both end sections of every element, in its corotated frame:
+    axial force (tension positive), shear along the chord and the normal (N), torque, flap and edge bending
+    moments (N m), the order of the section stiffness C. End 2 carries m = K d (`element.local_stiffness`,
+    d the local deformation), end 1 the same load moved back by l0 (E(0) m)."""
+    x1, x2, R1, R2, T0, l0, K = _element_arrays(topology, beam, element_stiffness(beam), state)
+
+    def one(x1, x2, R1, R2, T0, l0, K):
+        m = K @ local_deformation(x1, x2, R1 @ T0[0], R2 @ T0[1], l0)
+        arm = l0 * skew(jnp.array([1.0, 0.0, 0.0]))
+        E1 = jnp.block([[jnp.eye(3), jnp.zeros((3, 3))], [arm, jnp.eye(3)]])
+        return jnp.stack([E1 @ m, m])
+
+    return jax.vmap(one)(x1, x2, R1, R2, T0, l0, K)
 
 
 def total_strain_energy(topology, beam, state):
