@@ -39,16 +39,34 @@ def _refuse(exc):
     print(f"morphjax: {message}", file=sys.stderr)
 
 
-def _output_path(path):
-    """Refuse an output path that cannot be written before anything is solved (a CaseError naming -o)."""
+def _output_path(path, option="-o"):
+    """Refuse an output path that cannot be written before anything is solved (a CaseError naming the option)."""
     from morphjax.case import CaseError
 
     if path is not None:
         p = Path(path)
         if p.is_dir():
-            raise CaseError(f"-o {path}: is a directory; give a file name for the result JSON")
+            raise CaseError(f"{option} {path}: is a directory; give a file name")
         if not p.parent.is_dir():
-            raise CaseError(f"-o {path}: the folder {p.parent} does not exist")
+            raise CaseError(f"{option} {path}: the folder {p.parent} does not exist")
+
+
+FILES = (("plot", "--plot", "the deformed wing and its spanwise lift, twist and bending moment (PNG)"),
+         ("vtk", "--vtk", "the deformed beam and lattice panels with their loads for ParaView (VTK .vtu)"),
+         ("csv", "--csv", "one row per node: position, displacement, rotation, section loads, twist"),
+         ("panels_csv", "--panels-csv", "one row per panel: centre, chord, cl, lift, drag, circulation"))
+
+
+def _write_files(args, case, result):
+    """The --plot, --vtk, --csv and --panels-csv files of a converged result."""
+    from morphjax import export, plot
+
+    writers = {"plot": plot.wing, "vtk": export.write_vtk, "csv": export.nodes_csv, "panels_csv": export.panels_csv}
+    for name, option, _ in FILES:
+        path = getattr(args, name)
+        if path is not None:
+            writers[name](path, case, result)
+            print(f"  {option[2:]:17s} {path}")
 
 
 def check_case(source):
@@ -80,8 +98,11 @@ def solve_command(args):
               "--sensitivities flight.speed -- aero.CD root.bending_moment", file=sys.stderr)
         return 2
     try:
-        _output_path(args.output)
+        for name, option, _ in (("output", "-o", ""), *FILES):
+            _output_path(getattr(args, name), option)
         case = check_case(args.case)
+        if args.panels_csv is not None and case.flight is None:
+            raise CaseError(f"--panels-csv {args.panels_csv}: a structural case has no panels ([flight] is missing)")
         if args.sensitivities:  # refuse unknown inputs and outputs before solving
             from morphjax.sensitivity import case_function
 
@@ -109,6 +130,7 @@ def solve_command(args):
         result["sensitivities"] = {"inputs": args.sensitivities, "outputs": args.outputs, "jacobian": J.tolist()}
     if args.output:
         write_json(args.output, result)
+    _write_files(args, case, result)
     return 0
 
 
@@ -174,6 +196,8 @@ def main(argv=None):
                    help="case inputs (dotted paths such as flight.speed twist.0.angle segment.0.GJ); after a "
                         "lone --, the outputs (aero.CD root.bending_moment tip.displacement.2 ...): prints the "
                         "Jacobian table and adds it to the JSON")
+    for name, option, text in FILES:
+        p.add_argument(option, dest=name, metavar="FILE", help=f"write {text}")
     p.set_defaults(func=solve_command, outputs=[])
     p = sub.add_parser("check", help="check a TOML case file without solving it (exit 0 valid, 2 invalid)")
     p.add_argument("case", help="case file (TOML)")

@@ -6,8 +6,9 @@ import meshio
 import numpy as np
 import pytest
 
-from morphjax import export, plot
+from morphjax import cli, export, plot
 from morphjax.api import solve_case
+from morphjax.case import to_toml
 from morphjax.studies import beams, hale
 
 FOLDED = hale.case(2.0, elements=10, weight=200.0) | {"fold": [{"node": 7, "angle": 20.0}],
@@ -22,7 +23,8 @@ def folded():
 def test_the_wing_agrees_with_the_result(folded):
     """The rebuilt wing is the solved one: its tip twist is the result's, the root section carries the root
     bending moment (the flap moment about e2 = -x, 1e-4: the root element's frame turns with it), the tip
-    section no bending moment (its shear is the tip node's share of the lift), the hinge sits on its node, and the panels' centres are the lattice's."""
+    section no bending moment (its shear is the tip node's share of the lift), the hinge sits on its node,
+    and the panels' centres are the lattice's."""
     case, r = folded
     w = export.wing(case, r)
     assert w.twist[-1] == pytest.approx(r["tip"]["twist"], rel=1e-10, abs=1e-12)
@@ -74,3 +76,19 @@ def test_the_wing_picture_and_a_structural_case(folded, tmp_path):
     assert plot.wing(tmp_path / "beam.png", beam, result).stat().st_size > 10_000
     with pytest.raises(ValueError, match="no panels"):
         export.panels_csv(tmp_path / "panels.csv", beam, result)
+
+
+def test_solve_writes_the_files_asked_for(tmp_path, capsys):
+    """`morphjax solve CASE --plot --vtk --csv` writes them; --panels-csv on a structural case and an output in
+    a missing folder are refused with exit 2 before anything is solved."""
+    path = tmp_path / "beam.toml"
+    path.write_text(to_toml(beams.tip_load_case(2.0, elements=4)))
+    files = {"--plot": tmp_path / "w.png", "--vtk": tmp_path / "w.vtu", "--csv": tmp_path / "n.csv"}
+    assert cli.main(["solve", str(path), *[a for kv in files.items() for a in map(str, kv)]]) == 0
+    assert all(f.stat().st_size > 0 for f in files.values())
+    assert len(meshio.read(files["--vtk"]).points) == 5 and len(files["--csv"].read_text().splitlines()) == 6
+    capsys.readouterr()
+    assert cli.main(["solve", str(path), "--panels-csv", str(tmp_path / "p.csv")]) == 2
+    assert cli.main(["solve", str(path), "--vtk", str(tmp_path / "missing" / "w.vtu")]) == 2
+    err = capsys.readouterr()
+    assert "--panels-csv" in err.err and "--vtk" in err.err and "tip position" not in err.out
