@@ -172,6 +172,27 @@ def winglet_command(args):
     return 0
 
 
+def sweep_command(args):
+    from morphjax import grid
+    from morphjax.case import CaseError
+    from morphjax.io import write_csv
+
+    try:
+        _output_path(args.output)
+        _output_path(args.checkpoint, "--checkpoint")
+        case = check_case(args.case)
+        varies = [grid.parse_vary(v) for v in args.vary]
+        header, rows = grid.run(case, varies, args.outputs, checkpoint=args.checkpoint, ordered=args.ordered,
+                                chunk_size=args.chunk)
+    except CaseError as exc:
+        _refuse(exc)
+        return 2
+    write_csv(args.output, header, rows)
+    failed = sum(r[header.index("converged")] != "true" for r in rows)
+    print(f"{len(rows)} points, {len(rows) - failed} converged{f', {failed} not' if failed else ''}: {args.output}")
+    return 0
+
+
 def compilation_cache():
     """JAX's persistent compilation cache for this process, opt-in: MORPHJAX_CACHE=DIR keeps it in DIR (a
     repeated run of the same meshes then skips their compilations); a cache the process already uses (the
@@ -199,6 +220,19 @@ def main(argv=None):
     for name, option, text in FILES:
         p.add_argument(option, dest=name, metavar="FILE", help=f"write {text}")
     p.set_defaults(func=solve_command, outputs=[])
+    p = sub.add_parser("sweep", help="a case over a grid of varied inputs, one CSV row per point")
+    p.add_argument("case", help="case file (TOML)")
+    p.add_argument("--vary", action="append", required=True, metavar="PATH=START:STOP:N|PATH=v1,v2,...",
+                   help="a case input and its values (repeat: the grid of all combinations, the first slowest)")
+    p.add_argument("--outputs", nargs="+", required=True, metavar="PATH",
+                   help="result paths (aero.CD root.bending_moment tip.displacement.2 ...)")
+    p.add_argument("-o", "--output", required=True, help="the CSV file")
+    p.add_argument("--checkpoint", help="a .npz file: finished points are kept there and a rerun continues")
+    p.add_argument("--ordered", action="store_true",
+                   help="solve the points in order, each warm-started from its predecessor")
+    p.add_argument("--chunk", type=int, default=32, metavar="N",
+                   help="points per batch and per checkpoint save (default 32)")
+    p.set_defaults(func=sweep_command)
     p = sub.add_parser("check", help="check a TOML case file without solving it (exit 0 valid, 2 invalid)")
     p.add_argument("case", help="case file (TOML)")
     p.set_defaults(func=check_command)

@@ -6,8 +6,6 @@ from the result (`api.start_state`), the panels on it by the lattice's own geome
 point at chord fraction f at x + (f - axis) c), the section loads by `structure.assembly.section_loads`.
 """
 
-import csv
-import io as _io
 import tempfile
 from functools import partial
 from pathlib import Path
@@ -20,7 +18,7 @@ import numpy as np
 from morphjax import api
 from morphjax.aero.geometry import element_ends
 from morphjax.case import load_case
-from morphjax.io import write_atomic, write_text
+from morphjax.io import write_atomic, write_csv
 from morphjax.model import build_model
 from morphjax.structure.assembly import section_loads
 
@@ -123,20 +121,12 @@ def write_vtk(path, source, result):
     return write_atomic(path, lambda f: f.write(data))
 
 
-def _csv(header, rows):
-    out = _io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(header)
-    writer.writerows(rows)
-    return out.getvalue()
-
-
 def nodes_csv(path, source, result):
     """One row per chain node, root to tip (`NODE_COLUMNS`: m, rad, N, N m, deg), written atomically."""
     w = wing(source, result)
     rows = [[i, *map(repr, map(float, np.concatenate([w.x[i], w.x[i] - w.x0[i], w.rotation[i], w.loads[i],
                                                        [w.twist[i]]])))] for i in range(len(w.x))]
-    return write_text(path, _csv(NODE_COLUMNS, rows))
+    return write_csv(path, NODE_COLUMNS, rows)
 
 
 def panels_csv(path, source, result):
@@ -151,4 +141,4 @@ def panels_csv(path, source, result):
         di, dv = float(p["induced_drag"][i]), float(p["viscous_drag"][i])
         values = [*p["center"][i], w.chord[i], p["cl"][i], p["lift"][i], di + dv, di, dv, p["gamma"][i]]
         rows.append([i, *map(repr, map(float, values))])
-    return write_text(path, _csv(PANEL_COLUMNS, rows))
+    return write_csv(path, PANEL_COLUMNS, rows)

@@ -2,6 +2,8 @@
 renamed over the target (`os.replace`), so an interruption leaves either the old file or the new one whole,
 never a truncated one."""
 
+import csv
+import io
 import json
 import os
 import tempfile
@@ -59,3 +61,12 @@ def write_text(path, text):
 def write_npz(path, **arrays):
     """A numpy .npz archive of `arrays`, written atomically."""
     return write_atomic(path, lambda f: np.savez(f, **arrays))
+
+
+def write_csv(path, header, rows):
+    """A CSV file (a header line, then one line per row), written atomically."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return write_text(path, out.getvalue())
