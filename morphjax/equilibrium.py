@@ -72,7 +72,7 @@ def structural_residual(topology, staged, state, params, lam):
 
 
 def is_chain(topology):
-    """Whether the structural Jacobian is a chain (`solver.chain_solve`): nodes 0..n-1 joined in order, node 0
+    """Whether the structural Jacobian is a chain (`linear.chain_factor`): nodes 0..n-1 joined in order, node 0
     the only clamp, no fold hinges."""
     return (not topology.hinges and topology.clamped == (0,)
             and topology.elements == tuple((i, i + 1) for i in range(topology.n_nodes - 1)))
@@ -150,7 +150,7 @@ def solve_structure(topology, beam, loads, options=solver.Options(), staged=Fals
     residual = partial(structural_residual, topology, staged)
     if options.linear_solver == "auto":  # decided from the static topology, not per iteration
         options = replace(options, linear_solver="chain" if is_chain(topology) else "lu")
-    state, status = solver.solve(
+    state, status, factors = solver.solve(
         residual,
         lambda s, dz, p: limited_update(topology, p.beam, s, dz),
         initial_state(topology, beam, staged),
@@ -159,9 +159,10 @@ def solve_structure(topology, beam, loads, options=solver.Options(), staged=Fals
         options,
         start,
         UNLOADED_SIGN,
+        factors=True,
     )
-    state = implicit.root(lambda s, p: residual(s, p, 1.0)[0], lambda s, p: residual(s, p, 1.0)[1],
-                          partial(state_tangent, topology), state, params)
+    state = implicit.root(lambda s, p: residual(s, p, 1.0)[0], partial(state_tangent, topology), state, params,
+                          factors)
     f_ext, _ = external_forces(loads, state)
     load = levels(status.load_level, staged)[1]
     return Solution(state, status, root_reaction(state.x, load * f_ext.reshape(-1, 6)))
@@ -301,13 +302,13 @@ def solve_aeroelastic(topology, config, params, options=solver.Options(), start=
     state0 = AeroelasticState(x0.x, x0.R, x0.mu, jnp.asarray(params.flight.alpha, dtype=float))
     residual = partial(aeroelastic_residual, topology, config)
     options = replace(options, linear_solver="lu")  # the lattice couples every node: never a chain Jacobian
-    state, status = solver.solve(
+    state, status, factors = solver.solve(
         residual,
         lambda s, dz, p: aeroelastic_update(topology, config, p.beam, s, dz),
         jax.lax.stop_gradient(state0), jax.lax.stop_gradient(params), characteristic_length(params.beam), options,
-        start, UNLOADED_SIGN)
-    state = implicit.root(lambda s, p: residual(s, p, 1.0, tangent=False)[0], lambda s, p: residual(s, p, 1.0)[1],
-                          partial(state_tangent, topology), state, params)
+        start, UNLOADED_SIGN, factors=True)
+    state = implicit.root(lambda s, p: residual(s, p, 1.0, tangent=False)[0], partial(state_tangent, topology),
+                          state, params, factors)
     if not config.trim:
         state = state._replace(alpha=jnp.asarray(params.flight.alpha, dtype=float))
     lam = levels(status.load_level, config.staged)[1]

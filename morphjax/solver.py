@@ -14,10 +14,12 @@ the unloaded problem's (another equilibrium branch). The loop is flat (one turn,
 `_iteration`), and under `jax.vmap` a queue (`_queue`) iterates a few points at a time and refills the lane of
 a point that is done, so points with short and long paths share a batch at the cost of their own paths.
 
-The linear solve (`linear_solve`) is a dense LU with partial pivoting, or, for a chain Jacobian (a clamped
-chain of beam elements without hinges: node-major dofs, each node coupled to its neighbours only, known from
-the topology or detected at run time), substructuring (`chain_solve`: batched LU of groups of nodes and a
-small separator system), about O(n) instead of O(n^3). Either way the sign of det J comes with the factorisation.
+Each iteration factors J once (`morphjax.linear`): dense LU with partial pivoting, or, for a chain Jacobian
+(a clamped chain of beam elements without hinges, which the caller knows from the topology:
+`Options.linear_solver`), substructuring, about O(n) instead of O(n^3); the kind is static, and the sign of
+det J comes with the factorisation. The factors of the last converged step's last J are carried and returned
+(`solve(..., factors=True)`): the implicit-differentiation rule (`implicit.root`) solves with them instead of
+evaluating and factoring J again.
 """
 
 from dataclasses import dataclass
@@ -26,14 +28,16 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.custom_batching import custom_vmap
+
+from morphjax import linear
+from morphjax.linear import chain_group_size, chain_solve  # noqa: F401 (also solver's names: tests/test_beam.py)
 
 
 @dataclass(frozen=True)
 class Options:
     """Solver settings (static). `tolerance`: relative residual ||r|| <= tol * scale, or increment
-    ||dz||_inf <= tol * length; `steps`: initial continuation steps; `max_steps`: attempted steps in all;
+    ||dz||_inf <= tol 1e-2 max(length, 1); `steps`: initial continuation steps; `max_steps`: attempted steps in all;
     `stall_iterations` w: a Newton step is given up when the smallest residual of its last w iterations is not
     a tenth of the smallest before them (0: only after `max_iterations`)."""
 
@@ -44,8 +48,9 @@ class Options:
     min_step: float = 1e-6
     fast_iterations: int = 5
     stall_iterations: int = 8
-    # "auto": `chain_solve` for a chain Jacobian (checked at run time), else dense LU; "chain": the caller
-    # knows J is a chain (`chain_solve`, dense LU where a substructure is nearly singular); "lu": dense LU
+    # "chain": the caller knows J is a chain (`linear.chain_factor`; an iteration whose substructure is
+    # singular fails like a non-finite one); "lu": dense LU; "auto": the caller decides from its topology
+    # (`equilibrium.solve_structure`), dense LU where it does not
     linear_solver: str = "auto"
 
     def __post_init__(self):
@@ -66,116 +71,17 @@ class Status(NamedTuple):
     fallback: jnp.ndarray  # bool: a warm start (`solve`'s start) failed and the solve started again cold
 
 
-def _lu_sign(lu, piv):
-    """Sign of det of an LU factorisation (from the pivots and the diagonal of U)."""
-    swaps = jnp.sum(piv != jnp.arange(piv.shape[-1]))
-    return jnp.prod(jnp.sign(jnp.diagonal(lu))) * (1 - 2 * (swaps % 2))
+def linear_kind(options):
+    """The factorisation of the Newton Jacobian (`linear.factor`), static: "chain" where the caller said so
+    (it knows the topology), else dense LU."""
+    return "chain" if options.linear_solver == "chain" else "lu"
 
 
-def _factor(J):
-    """LU factors of J and the sign of det J."""
-    lu, piv = jax.scipy.linalg.lu_factor(J)
-    return (lu, piv), _lu_sign(lu, piv)
-
-
-def _lu_solve(J, rhs):
-    lu, sign = _factor(J)
-    return jax.scipy.linalg.lu_solve(lu, rhs), sign
-
-
-def chain_group_size(n):
-    """Nodes per substructure for `chain_solve` of an n x n system (5: interior blocks of 24 dofs, the fastest
-    on a 2-core x86 CPU for chains of 40 and 200 nodes), or None when n is not 6 dofs per node or the chain
-    is too short (under 8 nodes) for substructuring to pay."""
-    if n % 6 or n // 6 < 8:
-        return None
-    return 5
-
-
-def _far_mask(n):
-    """Static mask (n, n) of the entries that couple nodes (6 dofs each) that are not neighbours."""
-    node = np.arange(n) // 6
-    return np.abs(node[:, None] - node[None, :]) > 1
-
-
-def chain_solve(J, rhs, k):
-    """Solve J x = rhs for a chain Jacobian (6 dofs per node, node-major, each node coupled to its neighbours
-    only) by substructuring. The nodes are cut into m groups of k, the last node of each a separator; the
-    interior dofs of group j couple only to separators j - 1 and j, so they are condensed out by one batched
-    LU of the m interior blocks (6 (k - 1) square, partial pivoting), which leaves a dense Schur system on the
-    6 m separator dofs (a chain again: substructured in turn when long, else dense LU), and then recovered.
-
-    det J = prod_j det(interior block j) det(Schur system) (a symmetric permutation keeps the determinant).
-    Padding nodes (to whole groups) are identity rows. There is no pivoting across groups, so a (nearly)
-    singular interior block, a substructure clamped at its separators, would spoil the result: `ok` is False
-    then (a pivot below 1e-13 of the largest in its block, or a non-finite x) and the caller falls back.
-    Returns (x, sign of det J, ok)."""
-    n = J.shape[0]
-    nodes = -(-(n // 6) // k) * k
-    m, ni = nodes // k, 6 * (k - 1)
-    pad = 6 * nodes - n
-    if pad:
-        J = jnp.pad(J, ((0, pad), (0, pad))).at[n + np.arange(pad), n + np.arange(pad)].set(1.0)
-        rhs = jnp.pad(rhs, (0, pad))
-    J4 = J.reshape(m, k, 6, m, k, 6)
-    g, h = np.arange(m), np.arange(1, m)  # groups; groups with a separator before them
-    A_ii = J4[g, :-1, :, g, :-1, :].reshape(m, ni, ni)
-    zero_is, zero_si = jnp.zeros((1, ni, 6), J.dtype), jnp.zeros((1, 6, ni), J.dtype)
-    A_is_prev = jnp.concatenate([zero_is, J4[h, :-1, :, h - 1, -1, :].reshape(m - 1, ni, 6)])
-    A_is_own = J4[g, :-1, :, g, -1, :].reshape(m, ni, 6)
-    A_si_prev = jnp.concatenate([zero_si, J4[h - 1, -1, :, h, :-1, :].reshape(m - 1, 6, ni)])
-    A_si_own = J4[g, -1, :, g, :-1, :].reshape(m, 6, ni)
-    rb = rhs.reshape(m, k, 6)
-    lu, piv = jax.scipy.linalg.lu_factor(A_ii)
-    # X = A_ii^-1 [A_is_prev, A_is_own, r_i]: (m, ni, 13)
-    rhs_i = jnp.concatenate([A_is_prev, A_is_own, rb[:, :-1].reshape(m, ni, 1)], axis=2)
-    X = jax.scipy.linalg.lu_solve((lu, piv), rhs_i)
-    C_prev = jnp.einsum("gai,gic->gac", A_si_prev, X)  # Schur terms of group j in the rows of separator j - 1
-    C_own = jnp.einsum("gai,gic->gac", A_si_own, X)  # ... and of separator j; columns (j - 1, j, rhs)
-    # separator system, block columns shifted by one (column 0: the missing separator before group 0)
-    S = jnp.zeros((m, 6, m + 1, 6), J.dtype).at[g, :, g + 1].add(J4[g, -1, :, g, -1, :])
-    S = S.at[g, :, g].add(-C_own[:, :, :6]).at[g, :, g + 1].add(-C_own[:, :, 6:12])
-    S = S.at[h - 1, :, h].add(-C_prev[1:, :, :6]).at[h - 1, :, h + 1].add(-C_prev[1:, :, 6:12])
-    S = S[:, :, 1:].reshape(6 * m, 6 * m)
-    r_s = (rb[:, -1] - C_own[:, :, 12]).at[:-1].add(-C_prev[1:, :, 12]).reshape(-1)
-    if m >= 40:  # the separator system is a chain itself: substructure it too
-        x_s, s_sign, s_ok = chain_solve(S, r_s, chain_group_size(6 * m))
-    else:
-        x_s, s_sign = _lu_solve(S, r_s)
-        s_ok = True
-    x_s = x_s.reshape(m, 6)
-    x_prev = jnp.concatenate([jnp.zeros((1, 6), J.dtype), x_s[:-1]])
-    x_i = X[:, :, 12] - jnp.einsum("gic,gc->gi", X[:, :, :6], x_prev) - jnp.einsum("gic,gc->gi", X[:, :, 6:12], x_s)
-    x = jnp.concatenate([x_i.reshape(m, k - 1, 6), x_s[:, None]], axis=1).reshape(-1)[:n]
-    u = jnp.diagonal(lu, axis1=-2, axis2=-1)
-    swaps = jnp.sum(piv != np.arange(ni), axis=-1)
-    sign = jnp.prod(jnp.sign(u)) * jnp.prod(1 - 2 * (swaps % 2)) * s_sign
-    pivots_ok = jnp.all(jnp.min(jnp.abs(u), axis=1) >= 1e-13 * jnp.max(jnp.abs(u), axis=1))
-    ok = s_ok & pivots_ok & jnp.all(jnp.isfinite(x))
-    return x, sign, ok
-
-
-def linear_solve(J, rhs, options=None):
-    """x = J^-1 rhs and the sign of det J (0 for a singular J).
-
-    linear_solver "auto", J of 6 dofs per node and at least 8 nodes (`chain_group_size`): when every entry
-    that couples nodes that are not neighbours is zero (checked at run time: a clamped chain without hinges),
-    `chain_solve`, unless it reports a nearly singular substructure; "chain": the same without the check (the
-    caller knows the topology); otherwise (and for "lu") dense LU with partial pivoting."""
-    n = J.shape[0]
-    mode = "auto" if options is None else options.linear_solver
-    k = chain_group_size(n) if mode != "lu" else None
-    if k is None:
-        return _lu_solve(J, rhs)
-    if mode == "chain":
-        x, sign, ok = chain_solve(J, rhs, k)
-    else:
-        chain = ~jnp.any(jnp.where(_far_mask(n), J, 0.0) != 0.0)
-        not_tried = (rhs, jnp.zeros((), J.dtype), False)
-        x, sign, ok = jax.lax.cond(chain, lambda: chain_solve(J, rhs, k), lambda: not_tried)
-    # one dense-LU branch, in a second conditional (not nested: XLA then copies J, which costs as much as the
-    # chain solve)
-    return jax.lax.cond(ok, lambda: (x, sign), lambda: _lu_solve(J, rhs))
+def linear_solve(J, rhs, options=Options()):
+    """x = J^-1 rhs and the sign of det J (0 for a singular J) with the factorisation `options` selects
+    (`linear_kind`); x is NaN where the factors are not usable (a chain's singular substructure)."""
+    factors, sign, ok = linear.factor(J, linear_kind(options))
+    return jnp.where(ok, linear.solve(factors, rhs), jnp.nan), sign
 
 
 class _Carry(NamedTuple):
@@ -200,21 +106,23 @@ class _Carry(NamedTuple):
     cold: object  # the cold start state (where a failed warm start starts again)
     warm: jnp.ndarray  # the current step is a warm start's (one step to lam = 1 from the start state)
     fallback: jnp.ndarray  # a warm start failed
+    factors: object  # `linear.Factors` of J at the end of the last converged step (zeros before it)
 
 
-def _start(state0, options):
-    """The loop state of a solve from state0 (lam = 0, the first step of 1 / `steps`)."""
+def _start(state0, options, factors):
+    """The loop state of a solve from state0 (lam = 0, the first step of 1 / `steps`), carrying `factors`."""
     nan = jnp.full(options.max_iterations + 1, jnp.nan)
     zero, inf, no = jnp.array(0), jnp.array(jnp.inf), jnp.array(False)
     dlam = jnp.array(1.0 / options.steps)
     return _Carry(state0, state0, jnp.array(0.0), dlam, jnp.minimum(dlam, 1.0), zero, inf, nan, inf, zero, zero,
-                  jnp.array(0.0), no, nan, state0, no, no)
+                  jnp.array(0.0), no, nan, state0, no, no, factors)
 
 
-def _init(options, state0, start=None, sign=None):
+def _init(options, template, state0, start=None, sign=None):
     """The loop state of a cold solve from state0, or of a warm one: a single step to lam = 1 from `start`,
-    whose tangent must keep `sign` (the sign of det J at state0, lam = 0), else it starts again cold."""
-    c = _start(state0, options)
+    whose tangent must keep `sign` (the sign of det J at state0, lam = 0), else it starts again cold.
+    template: the shapes of the factors (`jax.eval_shape`), carried as zeros until a step converges."""
+    c = _start(state0, options, jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), template))
     if start is None:
         return c
     one = jnp.array(1.0)
@@ -254,9 +162,10 @@ def _iteration(residual, update, options, c, params, length):
     tol_dz = options.tolerance * 1e-2 * jnp.maximum(length, 1.0)
     r, J, scale = residual(c.state, params, c.target)
     rn = jnp.linalg.norm(r)
-    dz, sign = linear_solve(J, -r, options)
+    factors, sign, usable = linear.factor(J, linear_kind(options))
+    dz = linear.solve(factors, -r)
     dz_inf = jnp.max(jnp.abs(dz), initial=0.0)
-    finite = jnp.isfinite(rn) & jnp.all(jnp.isfinite(dz))
+    finite = usable & jnp.isfinite(rn) & jnp.all(jnp.isfinite(dz))
     done = finite & ((rn <= options.tolerance * scale) | (dz_inf <= tol_dz))
     stop = finite & ~done & (dz_inf <= 1e2 * tol_dz) & (dz_inf**3 <= 1e-2 * tol_dz * c.dz_prev**2)
     state = _select(done, c.state, update(c.state, dz, params))
@@ -278,26 +187,27 @@ def _iteration(residual, update, options, c, params, length):
     lam = jnp.where(ok, c.target, c.lam)
     dlam = jnp.where(ok, c.dlam * grow, 0.5 * c.dlam)
     base = _select(ok, state, c.base)
-    ended = _start(base, options)._replace(
+    ended = _start(base, options, _select(ok, factors, c.factors))._replace(
         base=base, lam=lam, dlam=dlam, target=jnp.minimum(lam + dlam, 1.0), rn=rn, its=c.its + increments,
         steps=c.steps + 1, sign0=sign0, singular=c.singular | crossed, history=hist, cold=c.cold,
         fallback=c.fallback)
     # a warm start that fails (or crosses to another branch) is not halved: the solve starts again cold
-    cold = _start(c.cold, options)._replace(rn=rn, its=c.its + increments, steps=c.steps + 1, history=hist,
+    cold = _start(c.cold, options, c.factors)._replace(rn=rn, its=c.its + increments, steps=c.steps + 1, history=hist,
                                             fallback=jnp.array(True))
     ended = _select(c.warm & ~ok, cold, ended)
     return _select(converged | ~finite | stalled | (it > options.max_iterations), ended, going)
 
 
 def _outcome(c):
-    """(state at the last converged level, Status) of a finished loop state."""
+    """(state at the last converged level, Status, factors of J there) of a finished loop state."""
     converged = c.lam >= 1.0
-    return c.base, Status(converged, c.lam, c.its, c.steps, c.rn, c.singular & ~converged, c.history, c.fallback)
+    status = Status(converged, c.lam, c.its, c.steps, c.rn, c.singular & ~converged, c.history, c.fallback)
+    return c.base, status, c.factors
 
 
-def _loop(step, options, state0, params, length, *start):
+def _loop(step, options, template, state0, params, length, *start):
     c = jax.lax.while_loop(partial(_running, options), lambda c: step(c, params, length),
-                           _init(options, state0, *start))
+                           _init(options, template, state0, *start))
     return _outcome(c)
 
 
@@ -311,7 +221,7 @@ def lanes(n):
     return n if jax.default_backend() != "cpu" else 1
 
 
-def _queue(step, options, n, batched, state0, params, length, *start):
+def _queue(step, options, template, n, batched, state0, params, length, *start):
     """`solve` over n points (the `jax.vmap` rule): k = `lanes`(n) lanes iterate in lockstep; when a lane's
     point has finished (converged or given up), its outcome is stored and the lane takes the next point.
 
@@ -322,14 +232,14 @@ def _queue(step, options, n, batched, state0, params, length, *start):
     if k >= n:
         full = jax.tree_util.tree_map(lambda a, b: a if b else jnp.broadcast_to(a, (n,) + jnp.shape(a)),
                                       (state0, params, length, *start), tuple(batched))
-        out = jax.vmap(partial(_loop, step, options))(*full)
+        out = jax.vmap(partial(_loop, step, options, template))(*full)
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     def at(i, tree, flags):  # point i of the batched leaves; the others are shared
         return jax.tree_util.tree_map(lambda a, b: a[i] if b else a, tree, flags)
 
     b_state, b_params, b_length, *b_start = batched
-    begin = jax.vmap(lambda i: _init(options, at(i, state0, b_state), *at(i, start, tuple(b_start))))
+    begin = jax.vmap(lambda i: _init(options, template, at(i, state0, b_state), *at(i, start, tuple(b_start))))
     lane_step = jax.vmap(lambda c, i: step(c, at(i, params, b_params), at(i, length, b_length)))
     running = jax.vmap(partial(_running, options))
     select = jax.vmap(_select)
@@ -354,7 +264,7 @@ def _queue(step, options, n, batched, state0, params, length, *start):
     return out, jax.tree_util.tree_map(lambda _: True, out)
 
 
-def solve(residual, update, state0, params, length, options=Options(), start=None, sign=None):
+def solve(residual, update, state0, params, length, options=Options(), start=None, sign=None, factors=False):
     """Continuation in lam from 0 to 1 (adaptive steps, Newton at each, `_iteration`); returns (state at the
     last converged level, Status). length: a characteristic length (m) for the increment test.
 
@@ -364,19 +274,27 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
     evaluated once, before the loop; otherwise the solve starts again cold from state0 and says so
     (`Status.fallback`).
 
+    factors=True: (state, Status, factors), the factors (`linear.Factors`) of the last J the converged solve
+    evaluated, J(z_k, params, 1): at the returned state z itself when the last iteration's residual or
+    increment was within tolerance, else (convergence predicted from the last increment, `_iteration`) at the
+    iterate before it, |z - z_k|_inf <= tolerance max(length, 1). For `implicit.root`. Zeros when no step
+    converged.
+
     Under `jax.vmap` the points go through `_queue`: each keeps its own path and its own result. The result
     carries no derivative (the inputs are `stop_gradient`ed; `implicit.root` differentiates the converged
     state)."""
     step = partial(_iteration, residual, update, options)
-    run = custom_vmap(partial(_loop, step, options))
-    run.def_vmap(partial(_queue, step, options))
     args = jax.lax.stop_gradient((state0, params, length))
-    if start is None:
-        return run(*args)
-    if sign is None:
-        _, J, _ = residual(args[0], args[1], 0.0)
-        sign = linear_solve(J, jnp.zeros(J.shape[0], J.dtype), options)[1]
-    return run(*args, jax.lax.stop_gradient(start), jnp.asarray(sign, float))
+    kind = linear_kind(options)
+    template = jax.eval_shape(lambda s, p: linear.factor(residual(s, p, 0.0)[1], kind)[0], *args[:2])
+    run = custom_vmap(partial(_loop, step, options, template))
+    run.def_vmap(partial(_queue, step, options, template))
+    if start is not None:
+        if sign is None:
+            sign = linear.factor(residual(args[0], args[1], 0.0)[1], kind)[1]
+        args += (jax.lax.stop_gradient(start), jnp.asarray(sign, float))
+    out = run(*args)
+    return out if factors else out[:2]
 
 
 class ConvergenceError(RuntimeError):

@@ -1,14 +1,17 @@
 """Issue 13: Newton iterations independent of the axial and shear stiffness with the case file's default solver
-settings, the closed-form morphed start, and warm starts (`start=`) that give the cold answers."""
+settings, the closed-form morphed start, warm starts (`start=`) that give the cold answers, and the implicit
+derivative solved with the Newton loop's last factorisation."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from morphjax import implicit, solver
 from morphjax.api import aeroelastic_problem, solve_case, solver_options
 from morphjax.case import load_case
-from morphjax.equilibrium import initial_state, solve_aeroelastic, structural_residual, StructureParams
+from morphjax.equilibrium import (initial_state, solve_aeroelastic, solve_structure, structural_residual,
+                                  StructureParams)
 from morphjax.model import build_model
 from morphjax.sensitivity import case_function, value_and_jacobian
 from morphjax.structure.assembly import element_stiffness
@@ -158,3 +161,73 @@ def test_ordered_sweep_equals_the_unordered_one_in_fewer_iterations():
     y1, J1, _ = jacobian(speeds[3], state)
     close(y1, y0)
     close(J1, J0)
+
+
+def cubic(x, load, lam):
+    """r = x^3 + 0.1 x - lam p (1 unknown): J = 3 x^2 + 0.1, dx/dp = 1 / J at the root."""
+    return x**3 + 0.1 * x - lam * load, jnp.diag(3.0 * x**2 + 0.1), jnp.abs(lam * load) + 1e-300
+
+
+def cubic_root(load):
+    x, status, factors = solver.solve(cubic, lambda x, dz, p: x + dz, jnp.zeros(1), load, 1.0, factors=True)
+    return implicit.root(lambda s, p: cubic(s, p, 1.0)[0], lambda s, dz: dz, x, load, factors)[0], status
+
+
+def test_the_implicit_rule_solves_with_the_last_newton_factors():
+    """`implicit.root` solves with the factors of the last J that Newton evaluated. At p = 0.01 that J is at the
+    returned root (the confirming iteration's). At p = 0.0158 the loop ends by predicting convergence (the last
+    increment dz_k applied: as many increments as residuals evaluated), its J at the iterate x - dz_k, off by
+    6 x |dz_k| / J (the first solve's dx/dp: 4.8e-10 relative), which the refinement with J(x) removes. Both
+    give dx/dp = 1 / J(x) to round-off, forward, reverse and vmapped (the queue carries the factors)."""
+    loads = jnp.array([0.01, 0.0158])
+    x, status = jax.jit(jax.vmap(cubic_root))(loads)
+    exact = np.asarray(1.0 / (3.0 * x**2 + 0.1))
+    evaluated = np.sum(np.isfinite(status.history), axis=1)
+    np.testing.assert_array_equal(evaluated - status.iterations, [1, 0])  # a confirmed root; a predicted one
+    for derivative in (jax.vmap(jax.grad(lambda p: cubic_root(p)[0])),
+                       jax.vmap(lambda p: jax.jvp(lambda p: cubic_root(p)[0], (p,), (1.0,))[1])):
+        np.testing.assert_allclose(jax.jit(derivative)(loads), exact, rtol=1e-14, atol=0)
+
+
+def central(f, x, steps):
+    """Central differences (n_out, n_in) of f at x, all 2 n_in points in one vmapped call."""
+    points = np.concatenate([x + np.diag(steps), x - np.diag(steps)])
+    y = np.asarray(jax.jit(jax.vmap(f))(points))
+    return ((y[:len(x)] - y[len(x):]) / (2 * steps[:, None])).T
+
+
+def test_reused_factors_give_central_difference_gradients_of_a_trimmed_wing():
+    """The trimmed HALE wing (20 elements, dense LU): reverse-mode Jacobians of a vmapped pair of flight points
+    (the queue carries the factors) equal central differences to 1e-6."""
+    f = case_function(default_case(weight=250.0), ["flight.speed", "segment.0.GJ", "flight.weight"],
+                      ["tip.displacement.2", "aero.CD", "alpha", "root.bending_moment"])
+    points = np.stack([f.x0, f.x0 * [1.04, 0.9, 1.1]])
+    J = np.asarray(jax.jit(jax.vmap(jax.jacrev(f)))(points))
+    for x, Jx in zip(points, J):
+        fd = central(f, x, 1e-4 * x)
+        np.testing.assert_allclose(Jx, fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
+
+
+def test_reused_chain_factors_give_central_difference_gradients():
+    """A nonlinear cantilever (20 elements, P L^2 / EI = 1, the substructured chain factors): the tip position
+    and the rotated section axis e2 differentiated in the stiffness and load scales, forward (vmapped over two
+    loads) and reverse, equal central differences to 1e-6 and the dense-LU solve's derivatives (to 1e-10)."""
+    beam = {"start": [0, 0, 0], "end": [0, 1.0, 0], "elements": 20, "EA": 1e6, "GA_chord": 1e6, "GA_normal": 1e6,
+            "GJ": 1.0, "EI_flap": 1.0, "EI_edge": 10.0}
+    model = build_model(load_case({"segment": [beam], "load": [{"node": -1, "force": [0.0, 0.3, 1.0],
+                                                                "moment": [0.2, 0.0, 0.0]}]}))
+
+    def tip(x, linear_solver="auto"):  # x: (stiffness scale, force scale)
+        beam = model.beam._replace(C=x[0] * model.beam.C)
+        loads = model.loads._replace(force=x[1] * model.loads.force)
+        sol = solve_structure(model.topology, beam, loads, solver.Options(linear_solver=linear_solver))
+        return jnp.concatenate([sol.state.x[-1], sol.state.R[-1, :, 1]])
+
+    points = np.array([[1.0, 1.0], [1.0, 1.5]])
+    J = np.asarray(jax.jit(jax.vmap(jax.jacfwd(tip)))(points))
+    np.testing.assert_allclose(jax.jit(jax.jacrev(tip))(points[1]), J[1], rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(jax.jit(jax.jacrev(lambda x: tip(x, "lu")))(points[1]), J[1], rtol=1e-10,
+                               atol=1e-14)
+    for x, Jx in zip(points, J):
+        fd = central(tip, x, 1e-4 * x)
+        np.testing.assert_allclose(Jx, fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
