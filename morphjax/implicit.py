@@ -16,7 +16,8 @@ solve's relative error is then eps = ||J(z_k)^-1 (J(z) - J(z_k))||, which is not
 geometric stiffness follows the axial force, EA times the strain, so a 1e-9 m increment of a beam with
 EA = 1e9 N changes it by newtons (measured on the 20-element HALE wing: eps up to 4e-5). One step of iterative
 refinement with the exact J(z) applied as a product, dz += J(z_k)^-1 (-dr - J(z) dz) (J(z) dz: the jvp of r
-along the state tangent of dz, no assembly), leaves eps^2 (< 2e-9), and nothing where J(z_k) = J(z).
+along the state tangent of dz, no assembly), leaves eps^2 (the trimmed HALE wing's gradients: within 3e-9 of
+those with J(z) assembled), and changes nothing where J(z_k) = J(z).
 """
 
 from functools import partial
