@@ -31,7 +31,6 @@ import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
 
 from morphjax import linear
-from morphjax.linear import chain_group_size, chain_solve  # noqa: F401 (also solver's names: tests/test_beam.py)
 
 
 @dataclass(frozen=True)
@@ -75,13 +74,6 @@ def linear_kind(options):
     """The factorisation of the Newton Jacobian (`linear.factor`), static: "chain" where the caller said so
     (it knows the topology), else dense LU."""
     return "chain" if options.linear_solver == "chain" else "lu"
-
-
-def linear_solve(J, rhs, options=Options()):
-    """x = J^-1 rhs and the sign of det J (0 for a singular J) with the factorisation `options` selects
-    (`linear_kind`); x is NaN where the factors are not usable (a chain's singular substructure)."""
-    factors, sign, ok = linear.factor(J, linear_kind(options))
-    return jnp.where(ok, linear.solve(factors, rhs), jnp.nan), sign
 
 
 class _Carry(NamedTuple):

@@ -10,7 +10,7 @@ from scipy.integrate import quad, solve_ivp
 from scipy.optimize import fsolve
 from scipy.spatial.transform import Rotation
 
-from morphjax import solver
+from morphjax import linear, solver
 from morphjax.api import solve_case
 from morphjax.case import load_case
 from jacobian_blocks import block_errors, dof_sets
@@ -321,32 +321,28 @@ def chain_matrix(rng, nodes, block=6):
 
 @pytest.mark.parametrize("nodes", [8, 13, 40, 41])
 def test_chain_solve_equals_dense_solve(nodes):
-    """The substructured solve of a chain Jacobian equals the dense solve, with the sign of det J, padding to
-    whole groups included; a matrix that is not a chain and a chain with a singular
-    substructure both go to dense LU (`linear_solve`), still exact."""
+    """The substructured solve of a chain Jacobian (`linear.chain_solve`) equals the dense LU solve, with
+    the sign of det J, padding to whole groups included; a chain with a singular substructure is reported
+    unusable (ok false: the Newton iteration fails and its step is halved), where dense LU is still exact.
+    Which one a solve uses is decided from the static topology (`equilibrium.is_chain`)."""
     rng = np.random.default_rng(nodes)
-    solve = jax.jit(lambda J, b: solver.linear_solve(J, b, solver.Options()))
-    chain = jax.jit(lambda J, b: solver.chain_solve(J, b, solver.chain_group_size(J.shape[0])))
+    dense = jax.jit(lambda J, b: (linear.solve(linear.factor(J, "lu")[0], b), linear.factor(J, "lu")[1]))
+    chain = jax.jit(lambda J, b: linear.chain_solve(J, b, linear.chain_group_size(J.shape[0])))
     for _ in range(4):
         J, b = chain_matrix(rng, nodes), rng.normal(size=6 * nodes)
         x, sign, ok = chain(J, b)
         assert bool(ok)
         np.testing.assert_allclose(J @ np.asarray(x), b, atol=1e-10 * np.abs(b).max())
         assert int(sign) == int(np.linalg.slogdet(J)[0])
-        x2, sign2 = solve(J, b)
+        x2, sign2 = dense(J, b)
         np.testing.assert_allclose(np.asarray(x2), np.asarray(x), rtol=0, atol=1e-12 * np.abs(x).max())
         assert int(sign2) == int(sign)
-    # not a chain: a coupling between the first and the last node
-    J[0, -1] = 2.0
-    x, sign = solve(J, b)
-    np.testing.assert_allclose(J @ np.asarray(x), b, atol=1e-10 * np.abs(b).max())
-    assert int(sign) == int(np.linalg.slogdet(J)[0])
     # a singular interior block: the first dof of the first group coupled to its separator only (J regular)
     J = chain_matrix(rng, nodes)
     J[0, :] = 0.0
-    J[0, 6 * solver.chain_group_size(J.shape[0]) - 6] = 1.0
+    J[0, 6 * linear.chain_group_size(J.shape[0]) - 6] = 1.0
     assert not bool(chain(J, b)[2])
-    x, sign = solve(J, b)
+    x, sign = dense(J, b)
     np.testing.assert_allclose(J @ np.asarray(x), b, atol=1e-10 * np.abs(b).max())
     assert int(sign) == int(np.linalg.slogdet(J)[0])
 
