@@ -1,177 +1,30 @@
-"""The user-facing entry points: solve a case (file, dict or `Case`) and get the result dictionary."""
+"""The user-facing entry points: solve a case (file, dict or `Case`) and get the result dictionary
+(`morphjax.result.evaluate`, compiled once per case family), and the actuation energy between two cases."""
 
-import warnings
-from dataclasses import replace
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from morphjax import aero, solver
-from morphjax.atmosphere import isa
+from morphjax import solver
 from morphjax.case import CaseError, load_case
-from morphjax.equilibrium import AeroConfig, AeroelasticParams, AeroelasticState, solve_aeroelastic, solve_structure
+from morphjax.equilibrium import AeroelasticState, solve_aeroelastic, solve_structure
 from morphjax.model import State, build_model
-from morphjax.morphing import (MechanismAngles, actuation_moments, beam_with, fold_moments, gauss_levels,
-                               path_integrals)
-from morphjax.rotations import exp_so3, log_so3
-from morphjax.structure.assembly import element_stiffness
-from morphjax.validity import mach_warning, result_warnings
+from morphjax.morphing import MechanismAngles
+from morphjax.problem import (PathModel, aero_config, aeroelastic_problem, case_angles, check_flight, flight_condition,
+                              morphing_path, pitch, solver_options, staged)
+from morphjax.result import KINDS, compiled
+from morphjax.rotations import exp_so3
+from morphjax.validity import model_warnings
 
-
-def solver_options(case):
-    s = case.solver
-    return solver.Options(steps=s.steps, tolerance=s.tolerance, max_iterations=s.max_iterations)
-
-
-def pitch(chord):
-    """Nose-up pitch (rad) of a chord vector: atan2(-c_z, c_x) (DESIGN.md section 5)."""
-    return jnp.arctan2(-chord[..., 2], chord[..., 0])
-
-
-def flight_condition(case):
-    """`aero.Flight` of a case: density and Mach from ISA when `altitude` is given (mach defaults to
-    speed / speed of sound there, else to 0); angles to radians. Traceable (see `check_flight`)."""
-    f = case.flight
-    if f.altitude is not None:
-        atm = isa(f.altitude)
-        density, mach = atm.density, f.mach if f.mach is not None else f.speed / atm.speed_of_sound
-    else:
-        density, mach = f.density, f.mach if f.mach is not None else 0.0
-    return aero.Flight(jnp.radians(f.alpha), jnp.asarray(f.speed, dtype=float), jnp.asarray(density, dtype=float),
-                       jnp.asarray(mach, dtype=float), jnp.asarray(case.aero.viscous, dtype=float))
-
-
-def check_flight(flight):
-    """Host-side check of a case's `aero.Flight`: refuse Mach >= 1 (with altitude it is speed / ISA speed
-    of sound), warn above 0.7."""
-    mach = float(flight.mach)
-    if mach >= 1.0:
-        raise CaseError(f"flight: Mach {mach:.3f} (speed / ISA speed of sound) is not subsonic")
-    if mach_warning(mach):
-        warnings.warn(mach_warning(mach), stacklevel=3)
-
-
-def aero_surface(case, model):
-    """`aero.Surface` of a case; reference area from [aero] or the developed area of the unloaded panels."""
-    elements = jnp.asarray(model.topology.element_nodes)
-    area = case.aero.reference_area
-    if area is None:
-        area = aero.developed_area(model.beam.x0, elements, model.sections.chord0, model.sections.axis,
-                                   symmetric=case.aero.symmetric)
-    return aero.Surface(elements, model.sections.chord0, model.sections.axis, jnp.asarray(area, dtype=float))
-
-
-def aero_config(case):
-    """The static `AeroConfig` of a case with [flight] (trimmed when it has a weight)."""
-    return AeroConfig(case.aero.symmetric, case.aero.wake_length, case.flight.weight > 0.0, staged=staged(case),
-                      induced_drag_load=case.aero.induced_drag_load)
-
-
-def problem_topology(case, model):
-    """The mesh topology to solve: a rigid case clamps every node, so that only alpha (when trimmed) is
-    solved for."""
-    if case.rigid:
-        return replace(model.topology, clamped=tuple(range(model.topology.n_nodes)))
-    return model.topology
-
-
-def aeroelastic_params(case, model):
-    """`AeroelasticParams` of a case with [flight] (traceable: the case's numbers may be tracers)."""
-    return AeroelasticParams(model.beam, element_stiffness(model.beam), model.loads, aero_surface(case, model),
-                             flight_condition(case), jnp.asarray(case.flight.load_factor * case.flight.weight),
-                             jnp.radians(case.solver.max_alpha))
-
-
-def aeroelastic_problem(case, model):
-    """(topology, AeroConfig, AeroelasticParams) of a case with [flight], its flight condition checked."""
-    params = aeroelastic_params(case, model)
-    check_flight(params.flight)
-    return problem_topology(case, model), aero_config(case), params
-
-
-def morphing(case):
-    """Whether a case has morphing mechanisms."""
-    return bool(case.fold or case.shear or case.twist)
-
-
-def staged(case):
-    """Whether the continuation morphs the unloaded wing first and loads it after ([solver] morphing)."""
-    return morphing(case) and case.solver.morphing == "first"
+__all__ = ["actuation_energy", "aero_config", "aeroelastic_problem", "case_angles", "failure_message",
+           "flight_condition", "pitch", "solve_case", "solver_options", "staged", "start_state"]
 
 
 def python(tree):
-    """Arrays of a (nested) result dictionary as Python floats and lists, for JSON."""
-    return jax.tree_util.tree_map(lambda a: np.asarray(a).tolist(), tree)
-
-
-def status_result(status):
-    """The solver-status part of the result dictionary."""
-    rn = float(status.residual_norm)
-    return {"converged": bool(status.converged), "load_level": float(status.load_level),
-            "iterations": int(status.iterations), "steps": int(status.steps),
-            "residual_norm": rn if np.isfinite(rn) else None, "singular": bool(status.singular),
-            "fallback": bool(status.fallback)}
-
-
-def structure_result(model, state, reaction):
-    """The structural part of the result dictionary (DESIGN.md section 5), as arrays (traceable)."""
-    n = model.topology.n_chain  # the chain's nodes, root to tip (fold slaves left out)
-    x, R, x0 = state.x[:n], state.R[:n], model.beam.x0[:n]
-    tip_chord0 = model.sections.chord0[-1, 1]
-    twist = pitch(R[-1] @ tip_chord0) - pitch(tip_chord0)
-    return {
-        "nodes": {"position": x, "displacement": x - x0, "rotation": log_so3(R)},
-        "tip": {"position": x[-1], "displacement": x[-1] - x0[-1],
-                "twist": jnp.degrees((twist + jnp.pi) % (2 * jnp.pi) - jnp.pi)},
-        "root": {"force": reaction[:3], "moment": reaction[3:], "bending_moment": -reaction[3]},
-    }
-
-
-def aero_result(result):
-    """The `aero` part of the result dictionary, as arrays (traceable)."""
-    scalars = ("CL", "CDi", "CDv", "CD", "lift", "drag", "induced_drag", "viscous_drag", "side_force", "area",
-               "dynamic_pressure")
-    out = {k: getattr(result, k) for k in scalars}
-    out["panels"] = {"gamma": result.gamma, "cl": result.panel_cl, "lift": result.panel_lift,
-                     "center": result.panel_center, "induced_drag": result.panel_induced_drag,
-                     "viscous_drag": result.panel_viscous_drag}
-    return out
-
-
-def mechanism_moments(model, beam, state, angles):
-    """(fold, shear, twist) actuation moments (N m) and the fold hinge reactions at a state (traceable)."""
-    shear, twist = actuation_moments(model.topology, beam, state, model.mechanisms, angles)
-    fold, reaction = fold_moments(model.topology, beam, state)
-    return (fold, shear, twist), reaction
-
-
-def case_angles(case):
-    """`MechanismAngles` (rad) of a case."""
-    return MechanismAngles(*(jnp.radians(jnp.asarray([m.angle for m in ms], dtype=float))
-                             for ms in (case.fold, case.shear, case.twist)))
-
-
-def morphing_path(model, solve_at, start, end, points, vectorize=False):
-    """Work and actuator energy (J) of every mechanism from the angles `start` to `end`, all changing
-    linearly and together (paper eqs. 22, 28, 32); `solve_at(beam, l) -> state` gives the equilibrium at
-    path parameter l (the flight condition may change along the path). {kind: (work, energy)}.
-    vectorize: solve the Gauss points at once with `jax.vmap` (traceable) instead of one after another."""
-    levels = gauss_levels(points)
-
-    def moments_at(l):
-        angles = MechanismAngles(*(a + l * (b - a) for a, b in zip(start, end)))
-        beam = beam_with(model.beam, model.mechanisms, angles)
-        return mechanism_moments(model, beam, solve_at(beam, l), angles)[0]
-
-    if vectorize:
-        samples = jax.vmap(moments_at)(jnp.asarray(levels[0]))
-    else:
-        samples = [jnp.stack(kind) for kind in zip(*map(moments_at, levels[0]))]
-    return {kind: path_integrals(levels, samples[i], jnp.subtract(end[i], start[i]))
-            for i, kind in enumerate(("fold", "shear", "twist"))}
+    """Arrays of a (nested) result dictionary as Python bools, ints, floats and lists, for JSON."""
+    return jax.tree_util.tree_map(lambda a: np.asarray(a).tolist(), jax.device_get(tree))
 
 
 def _solver_of(case, model):
@@ -245,14 +98,6 @@ def actuation_energy(source, start=None, points=None):
     return {kind: [{"work": float(w), "energy": float(e)} for w, e in zip(*path[kind])] for kind in path}
 
 
-class _PathModel(NamedTuple):
-    """What `morphing_path` needs of a `Model`, as traced arrays."""
-
-    topology: object
-    beam: object
-    mechanisms: object
-
-
 @partial(jax.jit, static_argnames=("topology", "config", "options", "points"))
 def _aeroelastic_path(topology, config, options, points, beam, mechanisms, params0, params1, begin, end):
     """`morphing_path` of an aeroelastic case, compiled once per mesh and settings: the Gauss points solved at
@@ -264,27 +109,7 @@ def _aeroelastic_path(topology, config, options, points, beam, mechanisms, param
         sol = solve_aeroelastic(topology, config, params1._replace(beam=b, flight=flight, target_lift=lift), options)
         return jax.tree_util.tree_map(lambda a: jnp.where(sol.status.converged, a, jnp.nan), sol.state)
 
-    return morphing_path(_PathModel(topology, beam, mechanisms), solve_at, begin, end, points, vectorize=True)
-
-
-def morphing_result(case, model, state, notes):
-    """The `morphing` part of the result: moment of every mechanism at the prescribed angle (N m), its work
-    and actuator energy from the unmorphed state at the case's flight condition (J); for folds also the
-    hinge reaction on the outboard part (force N, moment N m). If a solve along the path fails, work and
-    energy are None and the reason is appended to `notes` (the result's warnings)."""
-    moments, reaction = python(mechanism_moments(model, model.beam, state, case_angles(case)))
-    try:
-        path = actuation_energy(case)
-    except solver.ConvergenceError as exc:
-        notes.append(f"morphing: no work or energy ({exc})")
-        path = {kind: [{"work": None, "energy": None}] * len(ms) for kind, ms in
-                (("fold", case.fold), ("shear", case.shear), ("twist", case.twist))}
-    out = {}
-    for i, (kind, entries) in enumerate((("fold", case.fold), ("shear", case.shear), ("twist", case.twist))):
-        out[kind] = [{"angle": m.angle, "moment": moments[i][k], **path[kind][k]} for k, m in enumerate(entries)]
-    for entry, r in zip(out["fold"], reaction):
-        entry["reaction"] = r
-    return out
+    return morphing_path(PathModel(topology, beam, mechanisms), solve_at, begin, end, points, vectorize=True)
 
 
 def failure_message(result):
@@ -310,25 +135,44 @@ def _converged(solution):
     return solution
 
 
-def solve_case(source, raise_on_failure=True, start=None):
-    """Solve a case and return its result dictionary (DESIGN.md section 5).
+def solve_case(source, raise_on_failure=True, start=None, energy=False):
+    """Solve a case and return its result dictionary (DESIGN.md section 5): `result.evaluate` compiled once
+    per case family (a second case of the same mesh and settings with other numbers does not compile
+    again), run once and converted to Python numbers; title and warnings are added on the host.
 
     raise_on_failure: raise `solver.ConvergenceError` (with `.result`, converged = False) if the solve does
-    not reach the full load; otherwise return the partial result. start: an earlier result (or `Solution`)
-    of the same mesh to start Newton from (`start_state`); a warm start that fails, or lands on another
-    branch, is redone cold (`fallback` in the result).
+    not reach the full load; otherwise return the partial result (without `morphing`). start: an earlier
+    result (or `Solution`) of the same mesh to start Newton from (`start_state`); a warm start that fails,
+    or lands on another branch, is redone cold (`fallback` in the result). energy: also give each
+    mechanism's `work` and `energy` (J, from the unmorphed wing, `energy_points` Gauss points solved at
+    once); without it the morphing entries have no `work` and `energy` keys (the CLI always asks). If a
+    solve along that path fails, they are None and a warning says so.
     """
     case = load_case(source)
-    model = build_model(case)
-    solve, problem = _solver_of(case, model)
-    sol = solve(model.beam, start=start_state(case, model, start))
-    result = {"title": case.title, **status_result(sol.status),
-              **python(structure_result(model, sol.state, sol.reaction)), "warnings": result_warnings(case, model, sol)}
-    if problem is not None:
-        result |= {"alpha": float(np.degrees(sol.state.alpha)), "trimmed": problem[1].trim,
-                   "max_alpha": case.solver.max_alpha, "aero": python(aero_result(sol.aero))}
-    if morphing(case) and result["converged"]:
-        result["morphing"] = morphing_result(case, model, sol.state, result["warnings"])
+    mach = None
+    if case.flight is not None:
+        flight = flight_condition(case)
+        check_flight(flight)
+        mach = float(flight.mach)
+    run, x, topology = compiled(case, energy)
+    tree, state, beam = jax.device_get(run(x, None if start is None else start_state(case, build_model(case), start)))
+    tree = python(tree)
+    panel_cl = tree["aero"]["panels"]["cl"] if "aero" in tree else None
+    result = {"title": case.title, **{k: tree.pop(k) for k in ("converged", "load_level", "iterations", "steps",
+                                                                "residual_norm", "singular", "fallback")},
+              **{k: tree.pop(k) for k in ("nodes", "tip", "root")},
+              "warnings": model_warnings(topology, beam, state, panel_cl, mach), **tree}
+    if not np.isfinite(result["residual_norm"]):
+        result["residual_norm"] = None
+    if not result["converged"]:
+        result.pop("morphing", None)
+    elif energy and "morphing" in result:
+        entries = [e for kind in KINDS for e in result["morphing"][kind]]
+        if not all(np.isfinite([e["work"], e["energy"]]).all() for e in entries):
+            result["warnings"].append("morphing: no work or energy (a solve along the morphing path did not "
+                                      "converge)")
+            for e in entries:
+                e["work"] = e["energy"] = None
     if raise_on_failure and not result["converged"]:
         raise solver.ConvergenceError(failure_message(result), result)
     return result

@@ -86,7 +86,7 @@ def solve_command(args):
             from morphjax.sensitivity import case_function
 
             case_function(case, args.sensitivities, args.outputs)
-        result = solve_case(case, raise_on_failure=False)
+        result = solve_case(case, raise_on_failure=False, energy=True)  # the JSON has work and energy (DESIGN.md 5)
     except CaseError as exc:
         _refuse(exc)
         return 2

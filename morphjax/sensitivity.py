@@ -11,61 +11,12 @@ of the converged equilibrium (`morphjax.implicit`), never from the Newton iterat
 import jax
 import jax.numpy as jnp
 import numpy as np
-from pydantic import BaseModel
 
-from morphjax import api
 from morphjax.case import CaseError, load_case
-from morphjax.equilibrium import solve_aeroelastic, solve_structure
-from morphjax.model import build_model
-from morphjax.morphing import MechanismAngles
+from morphjax.problem import case_value, check_flight, flight_condition, with_values
+from morphjax.result import evaluate
 
-# numbers that set the mesh or the solver (static), not real inputs
-_STATIC = {"elements", "node", "segment", "steps", "max_iterations", "energy_points", "wake_length"}
-
-
-def case_value(case, path):
-    """The real number at a dotted input path of a case, or a CaseError naming the path."""
-    obj = case
-    for i, part in enumerate(path.split(".")):
-        where = ".".join(path.split(".")[:i])
-        if isinstance(obj, BaseModel):
-            if part not in type(obj).model_fields:
-                raise CaseError(f"{path}: unknown key {part!r}" + (f" in {where}" if where else ""))
-            if (i > 0 and part in _STATIC) or part == "solver":
-                raise CaseError(f"{path}: sets the mesh or the solver, not a real input that can be differentiated")
-            obj = getattr(obj, part)
-        elif isinstance(obj, list):
-            if not (part.lstrip("-").isdigit() and -len(obj) <= int(part) < len(obj)):
-                raise CaseError(f"{path}: {where} has {len(obj)} entries, no index {part!r}")
-            obj = obj[int(part)]
-        else:
-            raise CaseError(f"{path}: {where} is a single number, it has no part {part!r}")
-    if obj is None:
-        raise CaseError(f"{path}: not set in this case (set it in the case file to make it an input)")
-    if isinstance(obj, list):
-        raise CaseError(f"{path}: is a list of {len(obj)} numbers; name one of them ({path}.0, ...)")
-    if isinstance(obj, bool) or not isinstance(obj, float):
-        raise CaseError(f"{path}: is not a real number ({type(obj).__name__})")
-    return obj
-
-
-def with_values(case, values):
-    """A copy of a validated case with the numbers at the dotted paths of `values` replaced (they may be
-    JAX tracers: the copy is not validated again, and `build_model` and `api.aeroelastic_params` trace)."""
-    for path, value in values.items():
-        case = _replace(case, path.split("."), value)
-    return case
-
-
-def _replace(obj, parts, value):
-    if not parts:
-        return value
-    head, rest = parts[0], parts[1:]
-    if isinstance(obj, BaseModel):
-        return obj.model_copy(update={head: _replace(getattr(obj, head), rest, value)})
-    items = list(obj)
-    items[int(head)] = _replace(items[int(head)], rest, value)
-    return items
+__all__ = ["case_function", "case_value", "jacobian_table", "pick", "value_and_jacobian", "with_values"]
 
 
 def pick(result, path):
@@ -117,43 +68,13 @@ def case_function(source, inputs, outputs, with_status=False):
     case = load_case(source)
     inputs, outputs = list(inputs), list(outputs)
     x0 = np.array([case_value(case, p) for p in inputs], dtype=float)
-    model0 = build_model(case)
-    options = api.solver_options(case)
     if case.flight is not None:
-        api.check_flight(api.flight_condition(case))
-        config, topology = api.aero_config(case), api.problem_topology(case, model0)
+        check_flight(flight_condition(case))
     energy = _wants_path(outputs)
 
     def results(x, start=None):
-        traced = with_values(case, dict(zip(inputs, x)))
-        model = build_model(traced)
-        if case.flight is None:
-            def solve(beam, start=None):
-                return solve_structure(model.topology, beam, model.loads, options, api.staged(case), start)
-        else:
-            params = api.aeroelastic_params(traced, model)
-
-            def solve(beam, start=None):
-                return solve_aeroelastic(topology, config, params._replace(beam=beam), options, start)
-        solution = solve(model.beam, start)
-        result = api.structure_result(model, solution.state, solution.reaction)
-        if case.flight is not None:
-            result |= {"alpha": jnp.degrees(solution.state.alpha), "aero": api.aero_result(solution.aero)}
-        if api.morphing(case):
-            angles = api.case_angles(traced)
-            moments, reaction = api.mechanism_moments(model, model.beam, solution.state, angles)
-            path = {}
-            if energy:
-                start = MechanismAngles(*(jnp.zeros_like(a) for a in angles))
-                path = api.morphing_path(model, lambda beam, l: solve(beam).state, start, angles,
-                                         case.solver.energy_points, vectorize=True)
-            result["morphing"] = {kind: [{"moment": moments[i][k],
-                                          **({"work": path[kind][0][k], "energy": path[kind][1][k]} if path else {})}
-                                         for k in range(len(moments[i]))]
-                                  for i, kind in enumerate(("fold", "shear", "twist"))}
-            for entry, r in zip(result["morphing"]["fold"], reaction):
-                entry["reaction"] = r
-        return result, solution.status, solution.state
+        result, status, state, _ = evaluate(case, dict(zip(inputs, x)), start, energy)
+        return result, status, state
 
     shapes, _, _ = jax.eval_shape(results, x0)
     for o in outputs:  # refuse an unknown output before anything is solved

@@ -150,7 +150,7 @@ def test_actuation_work_is_the_change_of_potential_energy(mechanism):
     expected = total_potential(base | mechanism) - total_potential(base)
     works = []
     for points in (2, 4, 8):
-        r = solve_case(base | mechanism | {"solver": {"steps": 1, "energy_points": points}})
+        r = solve_case(base | mechanism | {"solver": {"steps": 1, "energy_points": points}}, energy=True)
         kind = next(iter(mechanism))
         works.append(r["morphing"][kind][0]["work"])
     assert abs(works[-1] - expected) <= 1e-4 * abs(expected), (works, expected)
@@ -185,7 +185,7 @@ def test_energy_counts_only_the_delivered_work():
     strictly above max(work, 0) (the former check was only energy >= max(work, 0))."""
     case = wing() | {"load": [{"node": -1, "force": [0.0, 0.0, -100.0]}], "fold": [{"node": 4, "angle": 150.0}],
                      "solver": {"steps": 1, "energy_points": 6}}
-    r = solve_case(case)["morphing"]["fold"][0]
+    r = solve_case(case, energy=True)["morphing"]["fold"][0]
     work, energy = quadrature(lambda l: case | scaled({"fold": case["fold"]}, l), "fold", 6)
     assert r["work"] == pytest.approx(work, rel=1e-8) and r["energy"] == pytest.approx(energy, rel=1e-8)
     assert r["energy"] > max(r["work"], 0.0) + 0.1 * abs(r["energy"])
@@ -194,7 +194,7 @@ def test_energy_counts_only_the_delivered_work():
 def test_springs_only_work_equals_stored_spring_energy():
     """No loads, a skin restraint k on the shear and a warping restraint on the twist: the work is 1/2 k a^2."""
     r = solve_case(wing() | {"shear": [{"segment": 1, "angle": 20.0, "skin_stiffness": 300.0}],
-                             "twist": [{"segment": 0, "angle": -6.0, "warping_stiffness": 50.0}]})
+                             "twist": [{"segment": 0, "angle": -6.0, "warping_stiffness": 50.0}]}, energy=True)
     shear, twist = r["morphing"]["shear"][0], r["morphing"]["twist"][0]
     assert shear["moment"] == pytest.approx(300.0 * math.radians(20.0), rel=1e-9)
     assert shear["work"] == pytest.approx(0.5 * 300.0 * math.radians(20.0) ** 2, rel=1e-9)
@@ -303,17 +303,17 @@ def test_morphing_together_with_the_load_reaches_the_same_equilibrium():
 
 def test_failed_path_solve_is_reported_not_raised():
     """The HALE wing twisted 12 deg (wash-in) and trimmed to 467 N within max_alpha = 3.5 deg converges, but
-    the less twisted wing at the first Gauss point of the energy path needs 3.89 deg for that lift: `solve_case(...,
-    raise_on_failure=False)` used to raise ConvergenceError; now work and energy are None and a warning says
-    why (`actuation_energy`, which is asked for the path itself, still raises). The same wing reports section
-    cl beyond the polar's range, and Mach above 0.7 when flown at 0.75 (only then)."""
+    the less twisted wing at the first Gauss point of the energy path needs 3.89 deg for that lift:
+    `solve_case(..., raise_on_failure=False, energy=True)` used to raise ConvergenceError; now work and energy are
+    None and a warning says why (`actuation_energy`, which is asked for the path itself, still raises). The same
+    wing reports section cl beyond the polar's range, and Mach above 0.7 when flown at 0.75 (only then)."""
     from morphjax import solver
     from morphjax.api import actuation_energy
     from morphjax.studies import hale
 
     case = hale.case(2.0, weight=467.0) | {"twist": [{"elements": [0, 15], "angle": 12.0}]}
     case["solver"] |= {"max_alpha": 3.5, "energy_points": 2}
-    r = solve_case(case, raise_on_failure=False)
+    r = solve_case(case, raise_on_failure=False, energy=True)
     assert r["converged"] and abs(r["alpha"]) < 3.5
     twist = r["morphing"]["twist"][0]
     assert twist["work"] is None and twist["energy"] is None and math.isfinite(twist["moment"])
