@@ -165,7 +165,7 @@ def moment_cases(outdir):
         for load in loads:
             force = [0.0, 0.0, 0.0]
             force[axis] = float(load)
-            r = solve_case(case | {"load": [{"node": -1, "force": force}]})
+            r = solve_case(case | {"load": [{"node": -1, "force": force}], "solver": {"energy_points": 1}})
             x = np.array(r["nodes"]["position"])
             computed.append(r["morphing"][kind][0]["moment"])
             # signed (DESIGN.md section 5): each load pushes its mechanism in the positive sense (up, aft, nose
