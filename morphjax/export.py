@@ -15,11 +15,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from morphjax import api
 from morphjax.aero.geometry import element_ends
+from morphjax.api import start_state
 from morphjax.case import load_case
 from morphjax.io import write_atomic, write_csv
 from morphjax.model import build_model
+from morphjax.problem import aero_surface, pitch
 from morphjax.structure.assembly import section_loads
 
 __all__ = ["Wing", "wing", "write_vtk", "nodes_csv", "panels_csv", "NODE_COLUMNS", "PANEL_COLUMNS"]
@@ -67,10 +68,10 @@ def _arrays(topology, outboard, beam, state, surface):
     ends = section_loads(topology, beam, state)
     loads = jnp.concatenate([ends[outboard, 0], ends[-1:, 1]])
     c0 = jnp.concatenate([surface.chord0[outboard, 0], surface.chord0[-1:, 1]])
-    pitch = api.pitch(jnp.einsum("nij,nj->ni", state.R[:n], c0)) - api.pitch(c0)
+    twist = pitch(jnp.einsum("nij,nj->ni", state.R[:n], c0)) - pitch(c0)
     eye = jnp.broadcast_to(jnp.eye(3), (topology.n_nodes, 3, 3))
     hinges = state.x[jnp.asarray([m for m, _ in topology.hinges], dtype=int)].reshape(-1, 3)
-    return (loads, jnp.degrees((pitch + jnp.pi) % (2 * jnp.pi) - jnp.pi), _corners(state.x, state.R, surface),
+    return (loads, jnp.degrees((twist + jnp.pi) % (2 * jnp.pi) - jnp.pi), _corners(state.x, state.R, surface),
             _corners(beam.x0, eye, surface), hinges)
 
 
@@ -82,9 +83,9 @@ def wing(source, result):
     master = dict((s, m) for m, s in topology.hinges)
     first = [master.get(a, a) for a, _ in topology.elements]  # the chain node each element starts at
     outboard = tuple(first.index(i) for i in range(topology.n_chain - 1))  # the element just outboard of a node
-    surface = api.aero_surface(case, model)
+    surface = aero_surface(case, model)
     loads, twist, panels, panels0, hinges = (np.asarray(a) for a in _arrays(
-        topology, outboard, model.beam, api.start_state(case, model, result), surface))
+        topology, outboard, model.beam, start_state(case, model, result), surface))
     return Wing(np.asarray(result["nodes"]["position"]), np.asarray(model.beam.x0)[:topology.n_chain],
                 np.asarray(result["nodes"]["rotation"]), loads, twist, panels, panels0, hinges,
                 np.mean(np.linalg.norm(np.asarray(surface.chord0), axis=-1), axis=-1))
