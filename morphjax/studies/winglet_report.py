@@ -5,12 +5,10 @@ names the first missing or malformed key; `write_report` writes `report.md` (pap
 Tables 3-6, decisions, per-point tables) and the CSV files, each atomically.
 """
 
-import csv
-import io
 import math
 from pathlib import Path
 
-from morphjax.io import write_text
+from morphjax.io import write_csv, write_text
 
 CASES = ("original", "morphing", "fixed_flight", "fixed_cruise")
 WINGLETS = CASES[1:]
@@ -142,12 +140,8 @@ def descent_shear_back(results, mechanism="shear_with_skin"):
 
 
 def _csv(path, header, rows):
-    """One CSV file: a header line, then the rows (floats written with repr precision)."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(header)
-    writer.writerows(["" if v is None else v for v in row] for row in rows)
-    return write_text(path, buffer.getvalue())
+    """One CSV file: a header line, then the rows (floats written with repr precision; None empty)."""
+    return write_csv(path, header, (["" if v is None else v for v in row] for row in rows))
 
 
 def _csv_files(results, directory):
