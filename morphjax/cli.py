@@ -4,7 +4,6 @@ Exit status: 0 done (a converged solve), 1 a solve that did not converge (the pa
 written), 2 an invalid case or command line (a message naming the key, before anything is solved)."""
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -193,22 +192,11 @@ def sweep_command(args):
     return 0
 
 
-def compilation_cache():
-    """JAX's persistent compilation cache for this process, opt-in: MORPHJAX_CACHE=DIR keeps it in DIR (a
-    repeated run of the same meshes then skips their compilations); a cache the process already uses (the
-    command called from Python) is left as it is. Not on by default: on jaxlib 0.10 (CPU) serialising some
-    of the solver's executables into the cache aborted the process in the test suite."""
-    import jax
-
-    path = os.environ.get("MORPHJAX_CACHE", "")
-    if not path or path.lower() in ("off", "0", "none", "false") or jax.config.jax_compilation_cache_dir:
-        return jax.config.jax_compilation_cache_dir
-    jax.config.update("jax_compilation_cache_dir", path)
-    return path
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="morphjax", description=__doc__)
+    parser.add_argument("--no-cache", action="store_true",
+                        help="do not use JAX's persistent compilation cache (default: on, in MORPHJAX_CACHE or "
+                             "~/.cache/morphjax/jax; MORPHJAX_CACHE=off turns it off too)")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("solve", help="solve a TOML case file")
     p.add_argument("case", help="case file (TOML)")
@@ -249,7 +237,10 @@ def main(argv=None):
     args = parser.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
     if outputs:
         args.outputs = outputs
-    compilation_cache()
+    if not args.no_cache:
+        from morphjax import cache
+
+        cache.enable()
     return args.func(args)
 
 

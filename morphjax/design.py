@@ -351,13 +351,27 @@ def solve_independent(problems, starts=None, batched=False, tol=1e-6, maxiter=10
 def _batched_minimize(problem, U0, P, f_scale, tol, maxiter, options):
     """`minimize_jax` of every problem at once: vmapped, and sharded over all devices (`sweep.sharded`; the
     batch padded with copies of its last problem to a multiple of the device count)."""
-    def one(args):
-        u0, p, fs = args
-        return minimize_jax(lambda u, p: problem.values(u, p), u0, (-1.0, 1.0), args=(p,), tol=tol, maxiter=maxiter,
-                            f_scale=fs, options=options)
-
     n, devices = U0.shape[0], jax.devices()
     pad = -n % len(devices)
     args = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), (U0, P, f_scale))
-    out = sharded(one, devices)(args)
+    out = sharded(_batched_one(problem, tol, maxiter, options), devices)(args)
     return jax.tree_util.tree_map(lambda a: a[:n], out)
+
+
+_BATCHED = {}
+
+
+def _batched_one(problem, tol, maxiter, options):
+    """The one-problem optimisation that `_batched_minimize` maps, one function object per problem family
+    and settings (what the optimiser sees: family, constraint rows, weights, bounds), so that `sharded`
+    compiles it once per family, not once per call."""
+    key = (problem._one, tuple(problem.rows), problem.weights.tobytes(), problem.lower.tobytes(),
+           problem.upper.tobytes(), tol, maxiter, options)
+    if key not in _BATCHED:
+        def one(args):
+            u0, p, fs = args
+            return minimize_jax(lambda u, p: problem.values(u, p), u0, (-1.0, 1.0), args=(p,), tol=tol,
+                                maxiter=maxiter, f_scale=fs, options=options)
+
+        _BATCHED[key] = one
+    return _BATCHED[key]

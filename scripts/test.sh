@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # Set up the environment, lint (ruff, configured in pyproject.toml), then run the whole test suite.
-# Without arguments each test file runs in its own pytest process: in one long process (337 tests) XLA:CPU
-# aborted while compiling a program in tests/test_morphing.py, which passes in a process of its own
-# (jaxlib 0.10). With arguments, one pytest run of those arguments.
+# Without arguments each test file runs in its own pytest process (the files share compilations through the
+# run's persistent cache); with arguments, one pytest run of those arguments.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+# a new, empty compilation cache shared by this run's test files (tests/conftest.py), removed afterwards
+MORPHJAX_CACHE="$(mktemp -d -t morphjax-test-cache.XXXXXX)"
+export MORPHJAX_CACHE
+trap 'rm -rf "$MORPHJAX_CACHE"' EXIT
 .venv/bin/ruff check morphjax tests benchmarks
 if [ "$#" -gt 0 ]; then
-  exec .venv/bin/python -m pytest "$@"
+  .venv/bin/python -m pytest "$@"
+  exit
 fi
 failed=()
 for file in tests/test_*.py; do

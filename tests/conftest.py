@@ -6,10 +6,14 @@ import jax
 import pytest
 
 import morphjax  # noqa: F401  (float64)
+from morphjax import cache
 
-# No persistent compilation cache: on jaxlib 0.10 (CPU) serialising some of the solver's executables into it
-# aborted the test process. Compiled functions are still shared between the tests of the one process.
-os.environ.pop("MORPHJAX_CACHE", None)
+# The persistent compilation cache of this test run only: scripts/test.sh makes a new, empty one for each run
+# and exports it in MORPHJAX_CACHE, so the files (and the commands they start) share their compilations and
+# the run starts from a cold cache. Without it (a bare pytest), no cache: the user's own is never touched.
+if os.environ.get("MORPHJAX_CACHE", "").strip().lower() in ("",) + cache.OFF:
+    os.environ["MORPHJAX_CACHE"] = "off"
+cache.enable()
 
 
 def _map_limit():

@@ -176,3 +176,27 @@ def test_sweep_killed_and_resumed_gives_identical_results(tmp_path):
     assert kills >= 1
     subprocess.run([sys.executable, script, checkpoint, out], env=ENV, check=True, timeout=300)
     np.testing.assert_array_equal(np.load(out), np.load(tmp_path / "ref.npy"))
+
+
+def test_compilation_cache_is_kept_between_runs(tmp_path):
+    """`morphjax solve` keeps its compiled programs in MORPHJAX_CACHE (real processes): the first run stores
+    them, a second identical run finds every one (it stores nothing new) and prints the same result;
+    `--no-cache` and MORPHJAX_CACHE=off store nothing. Without a cache this test fails on the first assert."""
+    path = write(tmp_path / "case.toml", TINY)
+    folder = tmp_path / "cache"
+
+    def solve(*flags, cache=str(folder)):
+        done = subprocess.run([sys.executable, "-m", "morphjax.cli", *flags, "solve", path], capture_output=True,
+                              text=True, env={**ENV, "MORPHJAX_CACHE": cache}, timeout=300)
+        assert done.returncode == 0, done.stderr
+        return done.stdout
+
+    first = solve()
+    stored = sorted(p.name for p in folder.iterdir())
+    assert stored, "nothing was stored in the compilation cache"
+    assert solve() == first
+    assert sorted(p.name for p in folder.iterdir()) == stored
+    other = tmp_path / "other"
+    solve("--no-cache", cache=str(other))
+    assert not other.exists()
+    assert solve(cache="off") == first and sorted(p.name for p in folder.iterdir()) == stored
