@@ -208,6 +208,10 @@ def compilation_cache():
 
 
 def main(argv=None):
+    # one OpenBLAS thread for this process (unless set): JAX's CPU LAPACK calls (LU of the small Newton
+    # systems) go through SciPy's OpenBLAS, loaded at the first of them, i.e. after this line; threading such
+    # small systems only costs on a loaded machine (README, "Threads")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = argparse.ArgumentParser(prog="morphjax", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("solve", help="solve a TOML case file")

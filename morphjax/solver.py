@@ -256,6 +256,14 @@ def _queue(step, options, template, n, batched, state0, params, length, *start):
     return out, jax.tree_util.tree_map(lambda _: True, out)
 
 
+def require_float64():
+    """Raise RuntimeError when JAX computes in float32 (``jax_enable_x64`` turned off after importing
+    morphjax): Newton's tolerances (1e-10 relative) and the gradient checks need float64."""
+    if jax.dtypes.canonicalize_dtype(jnp.float64) != jnp.float64:
+        raise RuntimeError("morphjax solves in float64, but JAX's jax_enable_x64 is off: turn it back on with "
+                           "jax.config.update('jax_enable_x64', True) before solving")
+
+
 def solve(residual, update, state0, params, length, options=Options(), start=None, sign=None, factors=False):
     """Continuation in lam from 0 to 1 (adaptive steps, Newton at each, `_iteration`); returns (state at the
     last converged level, Status). length: a characteristic length (m) for the increment test.
@@ -274,7 +282,8 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
 
     Under `jax.vmap` the points go through `_queue`: each keeps its own path and its own result. The result
     carries no derivative (the inputs are `stop_gradient`ed; `implicit.root` differentiates the converged
-    state)."""
+    state). Raises RuntimeError without float64 (`require_float64`)."""
+    require_float64()
     step = partial(_iteration, residual, update, options)
     args = jax.lax.stop_gradient((state0, params, length))
     kind = linear_kind(options)

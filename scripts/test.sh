@@ -5,6 +5,8 @@
 # (jaxlib 0.10). With arguments, one pytest run of those arguments.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# one OpenBLAS thread unless set (README, "Threads"): JAX's CPU LU of the small Newton systems goes through it
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 bash scripts/setup.sh
 .venv/bin/ruff check morphjax tests benchmarks
 if [ "$#" -gt 0 ]; then

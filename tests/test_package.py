@@ -1,0 +1,90 @@
+"""The package as a library: importing it changes nothing of the host process but JAX's float64 switch, a solve
+without float64 says which setting to turn back on, and the `morphjax` command runs with one OpenBLAS thread."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import pytest
+
+from morphjax.api import solve_case
+from morphjax.case import to_toml
+from morphjax.studies import beams
+
+ROOT = Path(__file__).parents[1]
+# the environment of a fresh interpreter: no thread settings of this process's own
+ENV = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "NPROC", "MPLBACKEND", "XLA_FLAGS")}
+ENV["PYTHONPATH"] = str(ROOT)
+SMALL = beams.cantilever(4, EI=1.0, GJ=1.0, stiff=1e4, force=[0.0, 0.0, 1e-3], moment=[0.0, 0.0, 0.0])
+
+
+def run(script, *args):
+    done = subprocess.run([sys.executable, "-c", textwrap.dedent(script), *args], capture_output=True, text=True,
+                          env=ENV, cwd=ROOT, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def public_modules():
+    """Every module of the package (the studies and the optimiser included), as dotted names."""
+    names = []
+    for path in sorted((ROOT / "morphjax").rglob("*.py")):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        names.append(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return names
+
+
+def test_import_leaves_the_environment_and_matplotlib_alone():
+    """Importing morphjax and every one of its modules leaves os.environ and matplotlib's backend setting as
+    they were (an `os.environ.setdefault` or a `matplotlib.use` at import would show), and turns float64 on."""
+    out = run("""
+        import importlib, json, os, sys
+        import matplotlib
+        environ, backend = dict(os.environ), dict.__getitem__(matplotlib.rcParams, "backend")
+        import jax
+        for name in sys.argv[1:]:
+            importlib.import_module(name)
+        print(json.dumps({"environ": dict(os.environ) == environ,
+                          "changed": sorted(set(os.environ.items()) ^ set(environ.items())),
+                          "backend": dict.__getitem__(matplotlib.rcParams, "backend") == backend,
+                          "x64": jax.config.jax_enable_x64}))
+        """, *public_modules())
+    result = json.loads(out)
+    assert result["environ"], result["changed"]
+    assert result["backend"] and result["x64"]
+
+
+def test_a_solve_without_float64_names_the_setting():
+    """With jax_enable_x64 turned off after import, a solve stops before solving with a message naming the
+    setting; turned back on, the same case solves."""
+    jax.config.update("jax_enable_x64", False)
+    try:
+        with pytest.raises(RuntimeError, match="jax_enable_x64"):
+            solve_case(SMALL)
+    finally:
+        jax.config.update("jax_enable_x64", True)
+    assert solve_case(SMALL)["converged"]
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="one core: OpenBLAS has one thread anyway")
+def test_the_command_runs_with_one_blas_thread(tmp_path):
+    """After a solve, SciPy's OpenBLAS (JAX's CPU LAPACK) has one thread in the `morphjax` command's process
+    and more in a library process of the same environment (so the test can tell)."""
+    (tmp_path / "small.toml").write_text(to_toml(SMALL))
+    script = """
+        import ctypes, sys
+        if sys.argv[1] == "cli":
+            from morphjax import cli
+            assert cli.main(["solve", sys.argv[2]]) == 0
+        else:
+            import morphjax
+            assert morphjax.solve_case(morphjax.load_case(sys.argv[2]))["converged"]
+        lib = next(line.split()[-1] for line in open("/proc/self/maps") if "libscipy_openblas" in line)
+        print("threads", ctypes.CDLL(lib).scipy_openblas_get_num_threads())
+        """
+    threads = {mode: int(run(script, mode, str(tmp_path / "small.toml")).split()[-1]) for mode in ("cli", "library")}
+    assert threads["cli"] == 1 and threads["library"] > 1, threads
