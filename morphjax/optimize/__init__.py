@@ -22,9 +22,10 @@ convergence (KKT residual below tol), 1 at the iteration limit, 2 on non-finite 
 """
 
 from .augmented_lagrangian import minimize_optax
-from .driver import check_problem, minimize, minimize_jax, to_result
+from .driver import minimize, minimize_jax, to_result
 from .kkt import kkt_residual
 from .mma import MMAOptions
+from .problem import check_problem
 from .result import History, JaxHistory, JaxResult, OptimizeResult
 
 __all__ = [

@@ -20,9 +20,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .driver import Progress, _normalise, _unscale, check_problem
 from .kkt import kkt_residual
+from .problem import check_problem, normalise, unscale
+from .progress import Progress
 from .result import MAXITER, RUNNING, SUCCESS, History, OptimizeResult, status_message
+
+__all__ = ["minimize_optax"]
 
 
 def _optimizer(optimizer, inner_maxiter):
@@ -82,7 +85,7 @@ def minimize_optax(
         nonlocal nfev
         nfev += 1
         x = lower + width * t
-        v, m = _normalise(fun(np.array(x), *args), n, f_scale, g_scale, np)
+        v, m = normalise(fun(np.array(x), *args), n, f_scale, g_scale, np)
         return v, m
 
     def al(v, lam, rho):
@@ -103,7 +106,7 @@ def minimize_optax(
     rows = []
 
     def record(inner):
-        f, g, _ = _unscale(v.f, v.g, lam, m, f_scale, g_scale, np)
+        f, g, _ = unscale(v.f, v.g, lam, m, f_scale, g_scale, np)
         rows.append((f, g, k_res, inner, nfev, lower + width * t))
         progress.line(len(rows) - 1, inner, nfev, f, float(np.max(g, initial=-np.inf)), k_res,
                       force=len(rows) == 1)
@@ -167,7 +170,7 @@ def minimize_optax(
         elif nit >= maxiter:
             status = MAXITER
 
-    f, g, lam_u = _unscale(v.f, v.g, lam, m, f_scale, g_scale, np)
+    f, g, lam_u = unscale(v.f, v.g, lam, m, f_scale, g_scale, np)
     hist = History(*(np.array([r[i] for r in rows]) for i in range(6)))
     if m == 0:
         hist.constraints = hist.constraints.reshape(len(rows), 0)

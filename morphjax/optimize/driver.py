@@ -1,21 +1,18 @@
-"""``minimize``: MMA/GCMMA on a host loop (any Python ``fun``), or jitted (``minimize_jax``, a JAX ``fun``).
-
-Problem:  min f(x)  s.t.  g_i(x) <= 0 (i = 1..m),  lower <= x <= upper (finite bounds),
-given ``fun(x, *args) -> (f, g, df_dx, dg_dx)`` with shapes (), (m,), (n,), (m, n).  The optimiser works on
-the scaled functions f_scale f and g_scale g (choose them so both are O(1)-O(100) near the optimum, as
-Svanberg advises); results are reported unscaled.
+"""``minimize``: MMA/GCMMA on a host loop (any Python ``fun``), or jitted (``minimize_jax``, a JAX ``fun``);
+``method="optax"`` hands over to ``minimize_optax``.  The problem and its scaling: ``optimize.problem``.
 """
 
 import dataclasses
-import sys
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import mma
+from .augmented_lagrangian import minimize_optax
 from .mma import MMAOptions
+from .problem import check_problem, normalise, scales, unscale
+from .progress import Progress
 from .result import (
     MAXITER,
     NONFINITE,
@@ -28,97 +25,9 @@ from .result import (
     status_message,
 )
 
+__all__ = ["minimize", "minimize_jax", "to_result"]
+
 METHODS = ("mma", "gcmma", "optax")
-
-
-class Values(NamedTuple):
-    """Scaled function values and gradients at one point, and whether all of them are finite."""
-
-    f: jax.Array
-    g: jax.Array
-    df: jax.Array
-    dg: jax.Array
-    finite: jax.Array
-
-
-def check_problem(x0, bounds):
-    """x0 (n,) and bounds (lower, upper), each a scalar or (n,), as float64 numpy arrays; x0 clipped into
-    the box.  Raises ValueError on bad shapes, non-finite or empty bounds."""
-    x0 = np.atleast_1d(np.asarray(x0, dtype=np.float64))
-    if x0.ndim != 1:
-        raise ValueError(f"x0 must be a vector, got shape {x0.shape}")
-    try:
-        lower, upper = bounds
-    except (TypeError, ValueError):
-        raise ValueError("bounds must be a pair (lower, upper) of scalars or (n,) arrays") from None
-    n = x0.shape[0]
-    lower = np.broadcast_to(np.asarray(lower, dtype=np.float64), (n,)).copy()
-    upper = np.broadcast_to(np.asarray(upper, dtype=np.float64), (n,)).copy()
-    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
-        raise ValueError("MMA needs finite bounds on every variable (they set the asymptotes and moves)")
-    if np.any(upper <= lower):
-        raise ValueError("every upper bound must exceed its lower bound")
-    if not np.all(np.isfinite(x0)):
-        raise ValueError("x0 must be finite")
-    return np.clip(x0, lower, upper), lower, upper
-
-
-def _scales(f_scale, g_scale, m, xp):
-    fs = xp.asarray(f_scale, dtype=xp.float64)
-    gs = xp.broadcast_to(xp.asarray(g_scale, dtype=xp.float64), (max(m, 1),))
-    return fs, gs
-
-
-def _normalise(out, n, f_scale, g_scale, xp):
-    """(f, g, df, dg) from the user's fun -> scaled ``Values``; m = 0 becomes one inactive dummy constraint
-    g = -1 with zero gradient (the subproblem needs m >= 1)."""
-    f, g, df, dg = out
-    f = xp.reshape(xp.asarray(f, dtype=xp.float64), ())
-    g = xp.reshape(xp.asarray(g, dtype=xp.float64), (-1,))
-    m = g.shape[0]
-    df = xp.reshape(xp.asarray(df, dtype=xp.float64), (n,))
-    if m == 0:
-        g = -xp.ones(1, dtype=xp.float64)
-        dg = xp.zeros((1, n), dtype=xp.float64)
-    else:
-        dg = xp.reshape(xp.asarray(dg, dtype=xp.float64), (m, n))
-    fs, gs = _scales(f_scale, g_scale, m, xp)
-    f, df, g, dg = fs * f, fs * df, gs * g, gs[:, None] * dg
-    finite = (
-        xp.isfinite(f) & xp.all(xp.isfinite(g)) & xp.all(xp.isfinite(df)) & xp.all(xp.isfinite(dg))
-    )
-    return Values(f, g, df, dg, finite), m
-
-
-def _unscale(f, g, lam, m, f_scale, g_scale, xp):
-    fs, gs = _scales(f_scale, g_scale, m, xp)
-    return f / fs, (g / gs)[:m], (lam * gs / fs)[:m]
-
-
-class Progress:
-    """Per-iteration line on stdout; verbose False/0 silences it, an integer k prints every k-th iteration."""
-
-    def __init__(self, verbose, method, stream=None):
-        self.every = int(verbose)
-        self.method = method
-        self.stream = stream or sys.stdout
-        self.header_done = False
-
-    def line(self, k, inner, nfev, f, gmax, kkt, force=False):
-        if self.every <= 0 or not (force or k % self.every == 0):
-            return
-        if not self.header_done:
-            print(f"{self.method}:  iter  inner   nfev        objective   max(g)       KKT", file=self.stream)
-            self.header_done = True
-        print(
-            f"{self.method}: {k:5d} {inner:6d} {nfev:6d}  {f:15.8e}  {gmax:10.3e}  {kkt:9.3e}",
-            file=self.stream,
-            flush=True,
-        )
-
-    def done(self, message):
-        if self.every > 0:
-            print(f"{self.method}: {message}", file=self.stream, flush=True)
 
 
 # Jitted steps of the host loop: one compilation per (n, m, method and the integer/bool options); the
@@ -183,8 +92,6 @@ def minimize(
     if method == "optax":
         if jit:
             raise ValueError("jit=True runs 'mma' or 'gcmma'; the optax route is a host loop")
-        from .augmented_lagrangian import minimize_optax
-
         return minimize_optax(
             fun, x0, bounds, args=args, tol=tol, maxiter=100 if maxiter is None else maxiter,
             f_scale=f_scale, g_scale=g_scale, verbose=verbose, **optax_kwargs,
@@ -220,7 +127,7 @@ def _minimize_host(fun, x0, lower, upper, gcmma, args, tol, maxiter, f_scale, g_
     def evaluate(x):
         nonlocal nfev
         nfev += 1
-        return _normalise(fun(np.array(x, dtype=np.float64), *args), n, f_scale, g_scale, np)
+        return normalise(fun(np.array(x, dtype=np.float64), *args), n, f_scale, g_scale, np)
 
     v, m = evaluate(x0)
     if not v.finite:
@@ -230,7 +137,7 @@ def _minimize_host(fun, x0, lower, upper, gcmma, args, tol, maxiter, f_scale, g_
     rows = []
 
     def record(state, inner):
-        f, g, _ = _unscale(float(state.f), np.asarray(state.g), np.asarray(state.lam), m,
+        f, g, _ = unscale(float(state.f), np.asarray(state.g), np.asarray(state.lam), m,
                            f_scale, g_scale, np)
         f, kkt = float(f), float(state.kkt)
         rows.append((f, g, kkt, inner, nfev, np.asarray(state.x)))
@@ -264,7 +171,7 @@ def _minimize_host(fun, x0, lower, upper, gcmma, args, tol, maxiter, f_scale, g_
         elif int(state.k) >= maxiter:
             status = MAXITER
 
-    f, g, lam = _unscale(float(state.f), np.asarray(state.g), np.asarray(state.lam), m,
+    f, g, lam = unscale(float(state.f), np.asarray(state.g), np.asarray(state.lam), m,
                          f_scale, g_scale, np)
     hist = History(*(np.array([r[i] for r in rows]) for i in range(6)))
     if m == 0:
@@ -315,7 +222,7 @@ def minimize_jax(
     x0 = jnp.clip(x0, xmin, xmax)
 
     def evaluate(x):
-        return _normalise(fun(x, *args), n, f_scale, g_scale, jnp)[0]
+        return normalise(fun(x, *args), n, f_scale, g_scale, jnp)[0]
 
     v0 = evaluate(x0)
     state = mma.init_state(x0, v0.f, v0.g, v0.df, v0.dg, xmin, xmax, opts)
@@ -375,8 +282,8 @@ def minimize_jax(
         lambda h: jnp.where(valid.reshape((rows,) + (1,) * (h.ndim - 1)), h, h[nit]), hist
     )
     m_user = _user_m(fun, x0, args)
-    f, g, lam = _unscale(state.f, state.g, state.lam, m_user, f_scale, g_scale, jnp)
-    fs, gs = _scales(f_scale, g_scale, m_user, jnp)
+    f, g, lam = unscale(state.f, state.g, state.lam, m_user, f_scale, g_scale, jnp)
+    fs, gs = scales(f_scale, g_scale, m_user, jnp)
     hist = hist._replace(fun=hist.fun / fs, constraints=(hist.constraints / gs)[:, :m_user])
     return JaxResult(
         x=state.x, fun=f, constraints=g, multipliers=lam, kkt=state.kkt, success=status == SUCCESS,
