@@ -1,7 +1,6 @@
 """The case file (TOML) schema, DESIGN.md section 4: typed, validated once, errors name the key path."""
 
 import json
-import math
 import re
 import tomllib
 from pathlib import Path
@@ -12,7 +11,14 @@ import numpy as np
 from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, ValidationError, WrapValidator,
                       field_validator, model_validator)
 
+from morphjax.case_toml import to_toml
 from morphjax.structure.section import NAMES as STIFFNESS_NAMES, check_spd
+
+__all__ = [
+    "Aero", "Bool", "Case", "CaseError", "Distribution", "Flight", "Fold", "Int", "Load", "MAX_ELEMENTS",
+    "MAX_ITERATIONS", "MAX_STEPS", "Positive", "Real", "Segment", "Shear", "Solver", "Twist", "Vec3", "load_case",
+    "segment_points", "to_toml",
+]
 
 
 class CaseError(ValueError):
@@ -379,44 +385,3 @@ def segment_points(seg, previous_end):
         return jnp.asarray(seg.points, dtype=float)
     start = seg.start if seg.start is not None else previous_end
     return jnp.stack([jnp.asarray(start, dtype=float), jnp.asarray(seg.end, dtype=float)])
-
-
-def _toml_value(v):
-    """A TOML value: booleans, integers, floats (nan, inf), strings, arrays and inline tables."""
-    if isinstance(v, (bool, np.bool_)):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        return "nan" if v != v else ("inf" if v > 0 else "-inf") if v in (math.inf, -math.inf) else repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
-    return "[" + ", ".join(_toml_value(x) for x in list(v)) + "]"
-
-
-def _toml_key(key):
-    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key, ensure_ascii=False)
-
-
-def to_toml(data) -> str:
-    """The case-file text (TOML) of a case dictionary (tables of numbers, strings, booleans and arrays;
-    non-finite numbers as TOML's nan and inf). `load_case(to_toml(d))` reads the case `d`."""
-    def tables(v):
-        return ([v] if isinstance(v, dict) else
-                v if isinstance(v, list) and v and all(isinstance(t, dict) for t in v) else None)
-
-    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data.items() if tables(v) is None and v is not None]
-    for key, v in data.items():
-        for table in tables(v) or []:
-            lines.append(f"[[{_toml_key(key)}]]" if isinstance(v, list) else f"[{_toml_key(key)}]")
-            lines += [f"{_toml_key(k)} = {_toml_value(x)}" for k, x in table.items() if x is not None]
-    return "\n".join(lines) + "\n"
-
-
-def dump_schema() -> dict:
-    """JSON Schema of the case file (the reference page is generated from it)."""
-    return Case.model_json_schema()
-

@@ -34,9 +34,14 @@ from morphjax import api, design
 from morphjax.case import load_case
 from morphjax.io import write_json
 from morphjax.model import build_model
-from morphjax.rotations import exp_so3
 from morphjax.sensitivity import case_function
 from morphjax.studies import atr42
+from morphjax.studies.winglet_outputs import loads, point_values, wing_shape
+
+__all__ = [
+    "Checkpoint", "FEASIBLE", "FLIGHT", "MAXITER", "REPORT", "STRAIGHT", "TOL", "VARIABLES", "actuation", "decisions",
+    "discussion", "mission_table", "original_wing", "run", "shape_points", "transition_labels", "wing_table",
+]
 
 VARIABLES = tuple(design.Variable(f"{kind}.0.angle", *atr42.BOUNDS[kind]) for kind in ("fold", "shear", "twist"))
 FLIGHT = ("flight.speed", "flight.density", "flight.mach", "flight.weight", "flight.load_factor")
@@ -96,43 +101,6 @@ def _better(a, b):
     return a["objective"] < b["objective"] if fa else a["max_violation"] < b["max_violation"]
 
 
-def _vector(outputs, path):
-    """The entries path.0, path.1, ... of a `DesignProblem.outputs` row, as a list."""
-    keys = sorted((int(k.rsplit(".", 1)[1]), k) for k in outputs if k.rsplit(".", 1)[0] == path)
-    return [outputs[k] for _, k in keys]
-
-
-def _point_values(rows):
-    """Per-point numbers of a case from its (1 g, dive) output rows."""
-    one_g, dive = rows[0::2], rows[1::2]
-    cl = [_vector(r, "aero.panels.cl") for r in one_g]
-    cl_dive = [_vector(r, "aero.panels.cl") for r in dive]
-    return {"drag": [r["aero.drag"] for r in one_g], "rbm": [r["root.bending_moment"] for r in dive],
-            "cl_min": [min(c) for c in cl], "cl_max": [max(c) for c in cl],
-            "cl_min_dive": [min(c) for c in cl_dive], "cl_max_dive": [max(c) for c in cl_dive],
-            "induced_drag": [r["aero.induced_drag"] for r in one_g],
-            "viscous_drag": [r["aero.viscous_drag"] for r in one_g],
-            "alpha": [r["alpha"] for r in one_g], "converged": all(r["converged"] for r in rows)}
-
-
-def _array(row, path, n):
-    """The (n, 3) entries path.i.j of an output row, as nested lists."""
-    return [[row[f"{path}.{i}.{j}"] for j in range(3)] for i in range(n)]
-
-
-def _shape(row, quick, winglet):
-    """Beam line, leading and trailing edge (m) of a deformed wing at its nodes, root to tip, from an output row
-    with nodes.position and nodes.rotation: edge = x + (f - axis) R c0, c0 = (chord, 0, 0) the node's
-    undeformed streamwise chord. At the fold hinge the winglet's root chord lies on the hinge axis, so the
-    chain's node there carries it too."""
-    chords = list(atr42.chord(atr42.wing_nodes(quick))) + ([atr42.WINGLET_TAPER * atr42.TIP_CHORD] if winglet else [])
-    x = np.array(_array(row, "nodes.position", len(chords)))
-    c = np.einsum("nij,nj->ni", np.asarray(exp_so3(jnp.asarray(_array(row, "nodes.rotation", len(chords))))),
-                  np.stack([chords, np.zeros(len(chords)), np.zeros(len(chords))], axis=1))
-    return {"beam": x.tolist(), "leading_edge": (x - atr42.AXIS * c).tolist(),
-            "trailing_edge": (x + (1 - atr42.AXIS) * c).tolist()}
-
-
 def shape_points(n, quick):
     """The points drawn in 3-D: the first, the first cruise and the last."""
     return sorted({0, _first_cruise(quick), n - 1})
@@ -155,8 +123,8 @@ def original_wing(points, quick):
     for p in P:
         y, status = solve(jnp.asarray(p))
         rows.append(dict(zip(outputs, map(float, y))) | {"converged": bool(status.converged)})
-    shapes = {str(k): _shape(rows[2 * k], quick, False) for k in shape_points(len(points), quick)}
-    return _point_values(rows) | {"shapes": shapes}
+    shapes = {str(k): wing_shape(rows[2 * k], quick, False) for k in shape_points(len(points), quick)}
+    return point_values(rows) | {"shapes": shapes}
 
 
 def mission_table(quick):
@@ -173,20 +141,6 @@ def mission_table(quick):
 
 def _first_cruise(quick):
     return atr42.QUICK_POINTS.index(atr42.FIRST_CRUISE) if quick else atr42.FIRST_CRUISE
-
-
-def _loads(rows):
-    """Actuation moments (N m) and the hinge reaction on the winglet (tip forces, N: in the lift direction
-    and along the wing chord, body x; ATR42.md decision 7) from the 1 g output rows of a schedule."""
-    out = {k: [] for k in ("fold_moment", "shear_moment", "twist_moment", "tip_force_lift", "tip_force_chord")}
-    for r in rows:
-        force = np.array(_vector(r, "morphing.fold.0.reaction")[:3])
-        a = np.radians(r["alpha"])
-        for kind in ("fold", "shear", "twist"):
-            out[f"{kind}_moment"].append(r[f"morphing.{kind}.0.moment"])
-        out["tip_force_lift"].append(float(force @ np.array([-np.sin(a), 0.0, np.cos(a)])))
-        out["tip_force_chord"].append(float(force[0]))
-    return out
 
 
 def _transitions(points, quick, schedule, skin):
@@ -274,8 +228,8 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
             problem = _problem(points, quick, np.zeros(n), rbm_allow)
             for k, a in zip(points, angles):
                 rows += problem.outputs(np.asarray(a), P=problem.P[2 * k:2 * k + 2])
-            evaluation[name] = _point_values(rows)
-        evaluation["loads"] = _loads(rows[0::2])  # the morphing schedule's
+            evaluation[name] = point_values(rows)
+        evaluation["loads"] = loads(rows[0::2])  # the morphing schedule's
         return evaluation
     evaluation = step("evaluation", evaluate)
 
@@ -293,7 +247,7 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
         fold, shear, twist = fixed["fixed_flight"]["angles"]
         problem = _problem(points, quick, weights, rbm_allow)
         rows = problem.outputs(np.array([-fold, shear, twist]))
-        values = _point_values(rows)
+        values = point_values(rows)
         return {"angles": [-fold, shear, twist], "energy": float(weights @ np.asarray(values["drag"])),
                 "rbm_ratio": max(values["rbm"]) / rbm_allow, "cl_min": min(values["cl_min"]),
                 "cl_max": max(values["cl_max"])}
@@ -304,7 +258,7 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
         out = {}
         for name, angles in (("morphing", schedule), ("fixed_flight", [fixed["fixed_flight"]["angles"]] * n),
                              ("fixed_cruise", [fixed["fixed_cruise"]["angles"]] * n)):
-            out[name] = {str(k): _shape(problem.outputs(np.asarray(angles[k]), P=problem.P[2 * k:2 * k + 1])[0],
+            out[name] = {str(k): wing_shape(problem.outputs(np.asarray(angles[k]), P=problem.P[2 * k:2 * k + 1])[0],
                                         quick, True) for k in shape_points(n, quick)}
         return out
     shape = {"original": original["shapes"]} | step("shapes", shapes)

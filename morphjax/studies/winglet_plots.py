@@ -13,7 +13,10 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from morphjax.io import write_atomic
-from morphjax.studies.winglet_report import CASES, FIGURES, LABELS, WINGLETS, check_results, phase
+from morphjax.studies.winglet_report import FIGURES
+from morphjax.studies.winglet_results import CASES, LABELS, WINGLETS, check_results, phase
+
+__all__ = ["ANGLE_LABELS", "BOUNDS", "DPI", "MEASURES", "PHASE_COLORS", "STYLE", "write_figures"]
 
 STYLE = {"original": {"color": "0.3", "ls": "-", "marker": "o", "ms": 3},
          "morphing": {"color": "C0", "ls": "-", "marker": "x", "lw": 1.8},
