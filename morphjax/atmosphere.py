@@ -9,6 +9,8 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+__all__ = ["Atmosphere", "G0", "GAMMA", "MAX_ALTITUDE", "R_AIR", "isa"]
+
 G0 = 9.80665  # m/s^2
 R_AIR = 287.05287  # J/(kg K)
 GAMMA = 1.4

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["main"]  # the command; its subcommands are the *_command functions
+
 
 def _summary(result):
     tip, root = result["tip"], result["root"]

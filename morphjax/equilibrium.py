@@ -20,6 +20,14 @@ from morphjax.rotations import skew
 from morphjax.structure import kinematics
 from morphjax.structure.assembly import element_stiffness, external_forces, internal_forces
 
+__all__ = [
+    "AeroConfig", "AeroelasticParams", "AeroelasticSolution", "AeroelasticState", "MAX_ROTATION_INCREMENT", "Solution",
+    "StructureParams", "UNLOADED_SIGN", "aeroelastic_residual", "aeroelastic_update", "characteristic_length",
+    "constrained_system", "divergence_dynamic_pressure", "divergence_speed", "expand", "flight_at", "initial_state",
+    "is_chain", "levels", "lift_direction", "limited_update", "linear_response", "morphed", "root_reaction",
+    "solve_aeroelastic", "solve_structure", "state_tangent", "structural_residual",
+]
+
 
 class StructureParams(NamedTuple):
     beam: Beam

@@ -26,6 +26,8 @@ import jax
 
 from morphjax import linear
 
+__all__ = ["root"]
+
 
 def root(residual, tangent, state, params, factors):
     """The converged `state` of residual(state, params) = 0, differentiable in `params` (any pytree).

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["write_atomic", "write_csv", "write_json", "write_npz", "write_text"]
+
 
 def _umask():
     mask = os.umask(0)

@@ -15,6 +15,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = [
+    "Chain", "Factors", "KINDS", "LU", "chain_factor", "chain_group_size", "chain_solve", "factor", "lu_sign", "solve",
+]
+
 KINDS = ("lu", "chain")
 
 

@@ -13,6 +13,11 @@ import jax.numpy as jnp
 
 from morphjax.rotations import exp_so3
 
+__all__ = [
+    "Beam", "Loads", "Mechanisms", "Mesh", "Model", "Sections", "State", "Topology", "build_model", "mesh_chain",
+    "node_index", "section_frame", "undeformed_state",
+]
+
 
 @dataclass(frozen=True)
 class Topology:

@@ -16,6 +16,11 @@ import numpy as np
 from morphjax.rotations import exp_so3, log_so3, skew
 from morphjax.structure.assembly import total_strain_energy
 
+__all__ = [
+    "MechanismAngles", "actuation_moments", "beam_with", "energy_gradient", "fold_moments", "gauss_levels",
+    "hinge_system", "path_integrals",
+]
+
 
 @partial(jax.jit, static_argnames="topology")
 def energy_gradient(topology, beam, state):

@@ -19,6 +19,12 @@ from morphjax.morphing import (MechanismAngles, actuation_moments, beam_with, fo
 from morphjax.structure.assembly import element_stiffness
 from morphjax.validity import mach_warning
 
+__all__ = [
+    "PathModel", "aero_config", "aero_surface", "aeroelastic_params", "aeroelastic_problem", "case_angles",
+    "case_numbers", "case_value", "check_flight", "flight_condition", "mechanism_moments", "morphing", "morphing_path",
+    "pitch", "problem_topology", "solver_options", "staged", "with_values",
+]
+
 # numbers that set the mesh or the solver (static), not real inputs
 _STATIC = {"elements", "node", "segment", "steps", "max_iterations", "energy_points", "wake_length"}
 

@@ -12,6 +12,8 @@ from morphjax.problem import (aero_config, aeroelastic_params, case_angles, case
                               morphing, morphing_path, pitch, problem_topology, solver_options, staged, with_values)
 from morphjax.rotations import log_so3
 
+__all__ = ["KINDS", "aero_result", "compiled", "evaluate", "morphing_result", "status_result", "structure_result"]
+
 KINDS = ("fold", "shear", "twist")
 
 

@@ -7,6 +7,8 @@ pattern: the singular branch is never evaluated with an argument that makes its 
 
 import jax.numpy as jnp
 
+__all__ = ["exp_so3", "log_so3", "rotation_about", "skew", "unskew"]
+
 _SMALL = 1e-4  # below this angle (rad) the Taylor series are exact to float64 round-off
 _AT_PI = 1e-13  # sin t below this: the angle is pi to round-off, the sign of axial(R) is noise
 

@@ -32,6 +32,8 @@ from jax.custom_batching import custom_vmap
 
 from morphjax import linear
 
+__all__ = ["ConvergenceError", "Options", "Status", "lanes", "linear_kind", "require_float64", "solve"]
+
 
 @dataclass(frozen=True)
 class Options:

@@ -16,6 +16,8 @@ from morphjax.plot import deformed_shapes, spanwise, xy
 from morphjax.rotations import exp_so3
 from morphjax.studies import beams, hale
 
+__all__ = ["MORPHED_HALE", "beam_cases", "format_table", "hale_cases", "moment_cases", "morphed_hale_cases", "run"]
+
 
 def _row(case, quantity, computed, reference, tolerance, scale=None):
     """A checked table row; the error is relative to `scale` (default: the reference value)."""

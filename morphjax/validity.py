@@ -11,6 +11,8 @@ import numpy as np
 from morphjax.aero.weissinger import MACH_WARN
 from morphjax.structure.assembly import section_loads
 
+__all__ = ["CL_LIMIT", "STRAIN_LIMIT", "mach_warning", "model_warnings", "result_warnings", "section_strains"]
+
 STRAIN_LIMIT = 0.03  # axial or shear strain of the linear local element (paper eq. 1: small strains)
 CL_LIMIT = 1.0  # |section cl| of the attached-flow polar cd = C1 + C2 cl^2 ([aero] viscous; paper eq. 13)
 

@@ -1,6 +1,8 @@
 """The package as a library: importing it changes nothing of the host process but JAX's float64 switch, a solve
-without float64 says which setting to turn back on, and the `morphjax` command runs with one OpenBLAS thread."""
+without float64 says which setting to turn back on, the `morphjax` command runs with one OpenBLAS thread; every
+module declares its public names (`__all__`) and no module imports itself back through others."""
 
+import ast
 import json
 import os
 import subprocess
@@ -88,3 +90,68 @@ def test_the_command_runs_with_one_blas_thread(tmp_path):
         """
     threads = {mode: int(run(script, mode, str(tmp_path / "small.toml")).split()[-1]) for mode in ("cli", "library")}
     assert threads["cli"] == 1 and threads["library"] > 1, threads
+
+
+def module_imports(name):
+    """The package modules that module `name` imports at its top level (not inside functions): `import a.b`,
+    `from a import b` (b a module, else a), `from . import x` and `from .x import y`."""
+    path = ROOT / (name.replace(".", "/") + ("/__init__.py" if (ROOT / name.replace(".", "/")).is_dir() else ".py"))
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")
+                base = ".".join(parts[:len(parts) - node.level + 1] + ([base] if base else []))
+            found |= {f"{base}.{a.name}" if f"{base}.{a.name}" in MODULES else base for a in node.names}
+    return {m for m in found if m in MODULES and m != name}
+
+
+MODULES = set(public_modules())
+UNDECLARED = {"morphjax.sweep"}  # its __all__ comes with the change that makes its NPROC default opt-in
+
+
+def test_no_import_circle():
+    """The graph of top-level imports between the package's modules has no cycle (a depth-first search that
+    meets a module still on its stack names the circle)."""
+    graph = {m: module_imports(m) for m in MODULES}
+    assert graph["morphjax.optimize.driver"] >= {"morphjax.optimize.problem", "morphjax.optimize.augmented_lagrangian"}
+    done, stack = set(), []
+
+    def visit(m):
+        if m in stack:
+            raise AssertionError("import circle: " + " -> ".join(stack[stack.index(m):] + [m]))
+        if m not in done:
+            stack.append(m)
+            for n in sorted(graph[m]):
+                visit(n)
+            stack.pop()
+            done.add(m)
+
+    for m in sorted(graph):
+        visit(m)
+
+
+def test_every_module_declares_its_public_names():
+    """Every module has an `__all__` whose names it defines, and `from morphjax import *` gives the package's
+    `__all__` (all of them imported in one fresh interpreter)."""
+    out = run("""
+        import importlib, json, sys
+        missing = {}
+        for name in sys.argv[1:]:
+            module = importlib.import_module(name)
+            names = getattr(module, "__all__", None)
+            missing[name] = None if names is None else [n for n in names if not hasattr(module, n)]
+        star = {}
+        exec("from morphjax import *", star)
+        import morphjax
+        print(json.dumps({"missing": missing, "star": sorted(set(star) - {"__builtins__"}),
+                          "all": sorted(morphjax.__all__)}))
+        """, *sorted(MODULES - UNDECLARED))
+    result = json.loads(out)
+    assert {m for m, names in result["missing"].items() if names is None} == set(), "modules without __all__"
+    assert all(names == [] for names in result["missing"].values()), result["missing"]
+    assert result["star"] == result["all"] and "solve_case" in result["star"]

@@ -16,6 +16,11 @@ of circulation (1/m).
 
 import jax.numpy as jnp
 
+__all__ = [
+    "cross", "dot", "horseshoe_segments", "horseshoe_velocity", "line_vortex_2d", "segment_influence",
+    "segment_velocity", "semi_infinite_influence", "semi_infinite_velocity",
+]
+
 _CORE = 1e-6  # relative core size: points with 1 + cos(angle) below _CORE**2 count as on the filament
 _END = 1e-9  # points within _END * length of a segment's end count as on it
 _FOUR_PI = 4.0 * jnp.pi

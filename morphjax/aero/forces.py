@@ -34,6 +34,8 @@ import jax.numpy as jnp
 from morphjax.aero.biot_savart import _TINY_2D
 from morphjax.aero.geometry import MIRROR
 
+__all__ = ["panel_end_loads", "scatter_to_nodes", "stream_directions", "trefftz_drag", "trefftz_influence"]
+
 
 def _safe_norm(r):
     """|r| over the last axis, with a finite (zero) gradient at r = 0."""

@@ -19,6 +19,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+__all__ = [
+    "MIRROR", "PanelGeometry", "Surface", "chord_lengths", "developed_area", "element_ends", "panel_from_ends",
+    "panel_geometry",
+]
+
 MIRROR = jnp.array([1.0, -1.0, 1.0])  # reflection about the symmetry plane y = 0
 
 

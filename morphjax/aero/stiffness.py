@@ -55,6 +55,8 @@ from morphjax.aero.weissinger import (
     strip_influence,
 )
 
+__all__ = ["AeroStiffness", "solve_aero_with_stiffness"]
+
 
 class AeroStiffness(NamedTuple):
     """Jacobian of the nodal loads L (n_nodes, 6) = [force N, moment N m].

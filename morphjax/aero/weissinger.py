@@ -62,6 +62,11 @@ from morphjax.aero.forces import (
 )
 from morphjax.aero.geometry import MIRROR, chord_lengths, element_ends, panel_from_ends
 
+__all__ = [
+    "AeroResult", "Flight", "MACH_WARN", "induced_velocities", "lattice_points", "nodal_loads", "prandtl_glauert_beta",
+    "solve_aero", "strip_influence", "validate_flight",
+]
+
 MACH_WARN = 0.7  # above this Prandtl–Glauert is outside its usual range of validity
 
 

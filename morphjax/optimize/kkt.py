@@ -2,6 +2,8 @@
 
 import jax.numpy as jnp
 
+__all__ = ["kkt_residual"]
+
 
 def kkt_residual(x, lam, df, dg, g, xmin, xmax):
     """Max-norm KKT residual; zero exactly at a KKT point with multipliers lam >= 0.

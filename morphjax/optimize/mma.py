@@ -39,6 +39,11 @@ from .subproblem import (
     solve_subproblem,
 )
 
+__all__ = [
+    "MMAOptions", "State", "Trial", "accept", "asymptotes", "check", "elastic", "init_state", "initial_rho", "prepare",
+    "secant_rho", "solve", "update_rho",
+]
+
 
 @functools.partial(
     jax.tree_util.register_dataclass,

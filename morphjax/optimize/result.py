@@ -6,6 +6,11 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+__all__ = [
+    "History", "JaxHistory", "JaxResult", "MAXITER", "NONFINITE", "OptimizeResult", "RUNNING", "STATUS_NAMES",
+    "SUCCESS", "status_message",
+]
+
 SUCCESS = 0  # KKT residual below tol
 MAXITER = 1  # iteration limit reached first
 NONFINITE = 2  # fun returned NaN/inf; the last finite iterate is returned

@@ -29,6 +29,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+__all__ = ["Approximation", "Elastic", "SubSolution", "approximation", "approximation_values", "solve_subproblem"]
+
 
 class Approximation(NamedTuple):
     """Convex separable approximation at x^k: f~_0 = sum p0/(u-x) + q0/(x-l) + r0, constraints

@@ -10,6 +10,11 @@ import numpy as np
 from morphjax.rotations import exp_so3, skew
 from morphjax.structure.element import force_and_tangent, local_deformation, local_stiffness, strain_energy
 
+__all__ = [
+    "element_frames", "element_stiffness", "external_forces", "internal_forces", "section_loads", "total_strain_energy",
+    "update_state",
+]
+
 
 def element_stiffness(beam):
     """Local stiffness (n_el, 6, 6) of every element (flexibility method)."""

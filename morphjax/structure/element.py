@@ -24,6 +24,10 @@ import jax.numpy as jnp
 
 from morphjax.rotations import log_so3, skew
 
+__all__ = [
+    "force_and_tangent", "internal_force", "local_deformation", "local_stiffness", "rigid_frame", "strain_energy",
+]
+
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(4)  # exact for constant C (integrand quadratic)
 
 

@@ -12,6 +12,8 @@ from morphjax.rotations import exp_so3, skew
 from morphjax.structure.assembly import element_frames
 from morphjax.structure.element import local_deformation
 
+__all__ = ["LOCAL_ITERATIONS", "spanning_tree", "stress_free_state", "update"]
+
 LOCAL_ITERATIONS = 3  # Newton iterations of the element chords in `update` (quadratic from a 2nd-order guess)
 
 

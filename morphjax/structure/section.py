@@ -8,6 +8,8 @@ e3 the `up` direction made orthogonal to e1, e2 = e3 x e1.
 import numpy as np
 import jax.numpy as jnp
 
+__all__ = ["NAMES", "check_spd", "diagonal_stiffness"]
+
 NAMES = ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")
 
 

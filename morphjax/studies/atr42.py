@@ -13,6 +13,14 @@ import numpy as np
 
 from morphjax.atmosphere import G0, isa
 
+__all__ = [
+    "AXIS", "BOUNDS", "CL_LIMIT", "DIVE_LOAD_FACTOR", "EA", "EDGE_TO_FLAP", "EI_FLAP", "ELEMENTS", "FIRST_CRUISE",
+    "FlightPoint", "GA", "GJ", "HALF_SPAN", "KINK", "MISSION", "POLAR", "QUICK_ELEMENTS", "QUICK_POINTS",
+    "RBM_INCREASE", "RHO0", "ROOT_CHORD", "STATIONS", "TIP_CHORD", "WINGLET_LENGTH", "WINGLET_TAPER", "case", "chord",
+    "flight", "hinge_node", "log_linear", "mission", "segments", "skin_stiffness", "trapezoid_weights", "true_airspeed",
+    "wing_area", "wing_nodes", "winglet_area",
+]
+
 # --- wing (ATR42.md section 2) -------------------------------------------------------------------------
 HALF_SPAN = 12.30  # m [paper] Table 3: span 24.60 m
 ROOT_CHORD = 2.57  # m [paper] Table 3

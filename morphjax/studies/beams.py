@@ -4,6 +4,11 @@ import math
 
 import numpy as np
 
+__all__ = [
+    "BEND45", "BEND45_RADIUS", "MATTIASSON", "bend45_case", "cantilever", "pure_bending", "tip_load_case",
+    "tip_moment_case",
+]
+
 # B1: Mattiasson (1981), cantilever under a dead tip load; P L^2/EI -> (u/L, w/L, theta rad)
 MATTIASSON = {
     1: (0.05643, 0.30172, 0.46135),

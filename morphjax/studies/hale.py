@@ -2,6 +2,11 @@
 
 import math
 
+__all__ = [
+    "AXIS", "CHORD", "DENSITY", "DIVERGENCE_SPEED", "HALF_SPAN", "SHARPY_TIP", "SPEED", "STRIP_TIP_DEFLECTION_2DEG",
+    "STRIP_TIP_TWIST_2DEG", "case", "strip_divergence_speed",
+]
+
 HALF_SPAN = 16.0  # m
 CHORD = 1.0  # m
 AXIS = 0.5  # beam at mid-chord
