@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["main"]  # the command; its subcommands are the *_command functions
+
 
 def _summary(result):
     tip, root = result["tip"], result["root"]
@@ -193,6 +195,10 @@ def sweep_command(args):
 
 
 def main(argv=None):
+    # one OpenBLAS thread for this process (unless set): JAX's CPU LAPACK calls (LU of the small Newton
+    # systems) go through SciPy's OpenBLAS, loaded at the first of them, i.e. after this line; threading such
+    # small systems only costs on a loaded machine (README, "Threads")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = argparse.ArgumentParser(prog="morphjax", description=__doc__)
     parser.add_argument("--no-cache", action="store_true",
                         help="do not use JAX's persistent compilation cache (default: on, in MORPHJAX_CACHE or "

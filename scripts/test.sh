@@ -4,6 +4,8 @@
 # run's persistent cache); with arguments, one pytest run of those arguments.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# one OpenBLAS thread unless set (README, "Threads"): JAX's CPU LU of the small Newton systems goes through it
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 bash scripts/setup.sh
 # a new, empty compilation cache shared by this run's test files (tests/conftest.py), removed afterwards
 MORPHJAX_CACHE="$(mktemp -d -t morphjax-test-cache.XXXXXX)"
