@@ -4,6 +4,7 @@ Exit status: 0 done (a converged solve), 1 a solve that did not converge (the pa
 written), 2 an invalid case or command line (a message naming the key, before anything is solved)."""
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
