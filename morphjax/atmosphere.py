@@ -5,8 +5,10 @@ Layers: troposphere (lapse -6.5 K/km to 11 km), isothermal tropopause (216.65 K 
 where L = 0; rho = p / (R T); speed of sound a = sqrt(gamma R T).
 """
 
+import functools
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 G0 = 9.80665  # m/s^2
@@ -25,19 +27,23 @@ class Atmosphere(NamedTuple):
     speed_of_sound: jnp.ndarray  # m/s
 
 
+@functools.cache
 def _layer_bases():
+    """(h_b, T_b, p_b, lapse) of each layer; computed on first use (not on import: that would start JAX's
+    backend, too early for jax.distributed), eagerly even inside a trace."""
     T, p, bases = T_SL, P_SL, []
     for i, (h, lapse) in enumerate(zip(_H, _LAPSE)):
         bases.append((h, T, p, lapse))
         if i + 1 < len(_H):
             dh = _H[i + 1] - h
             T_top = T + lapse * dh
-            p = p * (T_top / T) ** (-G0 / (R_AIR * lapse)) if lapse else p * jnp.exp(-G0 * dh / (R_AIR * T)).item()
+            if lapse:
+                p = p * (T_top / T) ** (-G0 / (R_AIR * lapse))
+            else:
+                with jax.ensure_compile_time_eval():
+                    p = p * jnp.exp(-G0 * dh / (R_AIR * T)).item()
             T = T_top
     return bases
-
-
-_BASES = _layer_bases()
 
 
 def isa(altitude):
@@ -45,7 +51,7 @@ def isa(altitude):
     h = jnp.asarray(altitude, dtype=float)
     T = jnp.zeros_like(h)
     p = jnp.zeros_like(h)
-    for h_b, T_b, p_b, lapse in _BASES:  # each layer overwrites the ones below it
+    for h_b, T_b, p_b, lapse in _layer_bases():  # each layer overwrites the ones below it
         hl = jnp.maximum(h, h_b)  # keeps the unused branches finite (and their gradients)
         Tl = T_b + lapse * (hl - h_b)
         if lapse:

@@ -6,6 +6,7 @@ optionally with the trim equation (eqs. 16-18). One residual serves Newton, the 
 the stability checks.
 """
 
+import math
 from dataclasses import dataclass, replace
 from functools import partial
 from typing import NamedTuple, Optional
@@ -201,7 +202,7 @@ class AeroelasticParams(NamedTuple):
     surface: aero.Surface
     flight: aero.Flight
     target_lift: jnp.ndarray
-    max_alpha: jnp.ndarray = jnp.radians(30.0)
+    max_alpha: jnp.ndarray = math.radians(30.0)  # a float, not jnp: no backend started on import
 
 
 class AeroelasticState(NamedTuple):

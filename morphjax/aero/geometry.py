@@ -18,8 +18,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-MIRROR = jnp.array([1.0, -1.0, 1.0])  # reflection about the symmetry plane y = 0
+# numpy, not jnp: a jnp array here would start JAX's backend on import (too early for jax.distributed)
+MIRROR = np.array([1.0, -1.0, 1.0])  # reflection about the symmetry plane y = 0
 
 
 class Surface(NamedTuple):
