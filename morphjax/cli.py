@@ -1,7 +1,8 @@
 """The `morphjax` command: solve or check a case file, run the validation cases, run the ATR 42 winglet study.
 
 Exit status: 0 done (a converged solve), 1 a solve that did not converge (the partial result is still
-written), 2 an invalid case or command line (a message naming the key, before anything is solved)."""
+written) or a multi-process sweep that lost a process, 2 an invalid case or command line (a message naming
+the key, before anything is solved)."""
 
 import argparse
 import os
@@ -176,17 +177,32 @@ def sweep_command(args):
     from morphjax import grid
     from morphjax.case import CaseError
     from morphjax.io import write_csv
+    from morphjax.sweep import ProcessLost, initialize
 
+    distributed = (args.coordinator, args.num_processes, args.process_id)
+    lead = not args.process_id  # process 0 (or the only one) checks and writes the files
     try:
-        _output_path(args.output)
-        _output_path(args.checkpoint, "--checkpoint")
-        case = check_case(args.case)
+        if any(v is not None for v in distributed) and None in distributed:
+            raise CaseError("--coordinator HOST:PORT, --num-processes N and --process-id I go together")
+        if lead:
+            _output_path(args.output)
+            _output_path(args.checkpoint, "--checkpoint")
         varies = [grid.parse_vary(v) for v in args.vary]
-        header, rows = grid.run(case, varies, args.outputs, checkpoint=args.checkpoint, ordered=args.ordered,
-                                chunk_size=args.chunk)
+        if args.coordinator is not None:
+            initialize(*distributed, timeout=args.timeout)  # before anything starts JAX's backend
+        case = check_case(args.case)
+        header, rows = grid.run(case, varies, args.outputs, checkpoint=args.checkpoint if lead else None,
+                                ordered=args.ordered, chunk_size=args.chunk, progress=lead)
     except CaseError as exc:
         _refuse(exc)
         return 2
+    except ProcessLost as exc:
+        print(f"morphjax: {exc}", file=sys.stderr)
+        return 1
+    if not lead:
+        print(f"process {args.process_id} of {args.num_processes}: {len(rows)} points done; process 0 writes "
+              f"{args.output}")
+        return 0
     write_csv(args.output, header, rows)
     failed = sum(r[header.index("converged")] != "true" for r in rows)
     print(f"{len(rows)} points, {len(rows) - failed} converged{f', {failed} not' if failed else ''}: {args.output}")
@@ -232,6 +248,13 @@ def main(argv=None):
                    help="solve the points in order, each warm-started from its predecessor")
     p.add_argument("--chunk", type=int, default=32, metavar="N",
                    help="points per batch and per checkpoint save (default 32)")
+    p.add_argument("--coordinator", metavar="HOST:PORT",
+                   help="several processes (jax.distributed): process 0's address, reachable from every process")
+    p.add_argument("--num-processes", type=int, metavar="N", help="the number of processes of the sweep")
+    p.add_argument("--process-id", type=int, metavar="I", help="this process's id, 0 .. N-1 (0 writes the files)")
+    p.add_argument("--timeout", type=float, default=300.0, metavar="S",
+                   help="seconds to wait for every process to connect, and for a silent one before it is "
+                        "declared dead (default 300)")
     p.set_defaults(func=sweep_command)
     p = sub.add_parser("check", help="check a TOML case file without solving it (exit 0 valid, 2 invalid)")
     p.add_argument("case", help="case file (TOML)")
@@ -250,6 +273,10 @@ def main(argv=None):
     if outputs:
         args.outputs = outputs
     compilation_cache()
+    from morphjax.sweep import host_threads, requested_host_devices
+
+    if requested_host_devices() > 1:  # this command's own process, before JAX starts its CPU client (morphjax.sweep)
+        os.environ.setdefault("NPROC", str(host_threads(requested_host_devices())))
     return args.func(args)
 
 

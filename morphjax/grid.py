@@ -63,7 +63,9 @@ def _message(converged, load_level, residual, singular):
 def run(source, varies, outputs, checkpoint=None, ordered=False, chunk_size=32, progress=True):
     """(header, rows) of the sweep of a case over the grid of `varies` [(path, values)] (`morphjax.sweep`:
     chunks of chunk_size points, each saved to `checkpoint` when done; ordered: warm-started along each
-    chunk): refused (CaseError) before anything is solved when a path or an output is not one of the case."""
+    chunk; with several processes, `morphjax.sweep.initialize` first, then every process calls run alike and
+    gets all the rows): refused (CaseError) before anything is solved when a path or an output is not one of
+    the case."""
     from morphjax.sensitivity import case_function
     from morphjax.sweep import sweep
 
