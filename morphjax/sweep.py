@@ -150,8 +150,8 @@ def _sharded(fun, devices, ordered=False):
         threads = _intra_op_threads()
         if threads is not None and threads <= len(devices):
             warnings.warn(f"{len(devices)} host devices share an intra-op pool of {threads} threads, on which "
-                          "concurrent batched LAPACK calls can deadlock: running on one device. Use "
-                          f"morphjax.sweep.host_devices({len(devices)}) (or set NPROC={host_threads(len(devices))}) "
+                          "concurrent batched LAPACK calls can deadlock: running on one device. Call "
+                          f"host_devices({len(devices)}) of morphjax.sweep (or set NPROC={host_threads(len(devices))}) "
                           "before JAX creates its CPU client.", RuntimeWarning, stacklevel=3)
             return _sharded(fun, devices[:1], ordered)
     mesh = Mesh(np.asarray(devices), (AXIS,))

@@ -176,6 +176,8 @@ def test_sweep_sharded_on_two_host_devices_equals_the_unsharded_one(swept, tmp_p
         import sys, warnings
         import numpy as np
         import jax
+        from morphjax.sweep import host_devices
+        host_devices(2)  # before anything starts JAX: 2 CPU devices, and NPROC for their thread pool
         sys.path.insert(0, {os.path.dirname(__file__)!r})
         from test_sensitivity import SWEEP_CASE, SWEEP_INPUTS, SWEEP_OUTPUTS, sweep_points
         from morphjax.sensitivity import case_function
@@ -187,7 +189,7 @@ def test_sweep_sharded_on_two_host_devices_equals_the_unsharded_one(swept, tmp_p
             y, status = sweep(f, sweep_points(), progress=False)
         np.savez({str(tmp_path / 'sharded.npz')!r}, y=y, converged=status.converged)
     """)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    env = {k: v for k, v in os.environ.items() if k not in ("NPROC", "XLA_FLAGS")}
     subprocess.run([sys.executable, "-c", script], check=True, env=env, timeout=900)
     sharded = np.load(tmp_path / "sharded.npz")
     np.testing.assert_array_equal(sharded["converged"], status.converged)
