@@ -1,7 +1,15 @@
 """Issue 17: `morphjax sweep CASE --vary PATH=... --outputs ... -o FILE.csv`, one row per grid point."""
 
 import csv
+import os
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from morphjax import cli
@@ -61,3 +69,120 @@ def test_bad_grids_are_refused_before_solving(case_file, tmp_path, capsys, vary,
     assert cli.main(["sweep", str(case_file), "--vary", vary, "--outputs", outputs, "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and not out.exists()
+
+
+# several processes (jax.distributed on localhost): 8 points in chunks of 4, shares of 2 per process (one
+# compilation per process: on a loaded 2-core machine each one takes minutes)
+GRID = ["--vary", "load.0.force.2=0.5:2:4", "--vary", "segment.0.EI_flap=1,2", "--outputs", "tip.displacement.2",
+        "tip.displacement.1", "root.bending_moment", "--chunk", "4"]
+ENV = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start(case_file, out, i, port, log, checkpoint=None, processes=2, timeout=300):
+    """Process i of a `morphjax sweep` of `processes` processes, its output (stdout and stderr) to `log`."""
+    command = [sys.executable, "-m", "morphjax.cli", "sweep", str(case_file), *GRID, "-o", str(out),
+               "--coordinator", f"localhost:{port}", "--num-processes", str(processes), "--process-id", str(i),
+               "--timeout", str(timeout), *(["--checkpoint", str(checkpoint)] if checkpoint else [])]
+    return subprocess.Popen(command, env=ENV, stdout=log.open("w"), stderr=subprocess.STDOUT)
+
+
+def run_processes(case_file, tmp_path, name, checkpoint=None):
+    """The sweep by 2 processes: (their exit statuses, their outputs)."""
+    port, logs = free_port(), [tmp_path / f"{name}.{i}.log" for i in range(2)]
+    children = [start(case_file, tmp_path / f"{name}.csv", i, port, logs[i], checkpoint) for i in range(2)]
+    return [c.wait(timeout=600) for c in children], [log.read_text() for log in logs]
+
+
+@pytest.fixture(scope="module")
+def two_processes(case_file, tmp_path_factory):
+    """The 8-point sweep by 2 processes, with a checkpoint: (CSV path, checkpoint path)."""
+    tmp = tmp_path_factory.mktemp("processes")
+    codes, logs = run_processes(case_file, tmp, "two", tmp / "two.npz")
+    assert codes == [0, 0], logs
+    assert "8 points, 8 converged" in logs[0] and "process 1 of 2: 8 points done" in logs[1]
+    return tmp / "two.csv", tmp / "two.npz"
+
+
+def same_table(a, b, rtol=1e-12):
+    """Two sweep CSVs: the same header, statuses and messages; the numbers to rtol."""
+    assert list(a[0]) == list(b[0]) and len(a) == len(b)
+    for x, y in zip(a, b):
+        for name in x:
+            if name in ("converged", "iterations", "steps", "message"):
+                assert x[name] == y[name], name
+            else:
+                assert float(x[name]) == pytest.approx(float(y[name]), rel=rtol, abs=1e-300), name
+
+
+def test_two_processes_give_the_single_process_sweep(case_file, two_processes, tmp_path):
+    """Each process solves its shares on its own device; process 0 writes the one CSV: equal to one
+    process's to 1e-12, statuses included."""
+    single = tmp_path / "single.csv"
+    assert cli.main(["sweep", str(case_file), *GRID, "-o", str(single)]) == 0
+    same_table(rows(two_processes[0]), rows(single))
+    assert sorted(p.name for p in two_processes[0].parent.iterdir()) == [  # one CSV, one checkpoint, no leftovers
+        "two.0.log", "two.1.log", "two.csv", "two.npz"]
+
+
+def test_a_lost_process_is_reported_and_a_rerun_completes_only_the_missing_points(case_file, two_processes,
+                                                                                     tmp_path):
+    """A process that never comes: the other one says so and exits 1 within the timeout. A process killed
+    during the sweep: the other one exits 1 (its message, or jax.distributed's heartbeat ending it), no CSV.
+    The rerun with the checkpoint of an interrupted run (chunk 4-7 missing; a marked value in chunk 0-3, to
+    see that it is taken, not solved again) solves the missing chunk only."""
+    out = tmp_path / "sweep.csv"
+    log = tmp_path / "alone.log"
+    assert start(case_file, out, 0, free_port(), log, timeout=5).wait(timeout=300) == 1
+    assert "not all processes connected" in log.read_text()
+    port, logs = free_port(), [tmp_path / "killed.0.log", tmp_path / "killed.1.log"]
+    children = [start(case_file, out, i, port, logs[i], timeout=60) for i in range(2)]
+    while "sweep:" not in logs[0].read_text() and children[0].poll() is None:  # both connected, solving
+        time.sleep(0.05)
+    children[1].kill()
+    assert children[0].wait(timeout=600) == 1 and children[1].wait() != 0 and not out.exists()
+    text = logs[0].read_text()
+    assert "lost another process" in text or "distributed service detected fatal errors" in text, text
+
+    with np.load(two_processes[1]) as data:  # finished chunks {start}_{leaf}: as a run stopped in chunk 4-7
+        kept = {name: data[name] for name in data.files if not name.startswith("4_")}
+    kept["0_0"] = kept["0_0"].copy()
+    kept["0_0"][1, 0] = 12345.0  # point 1, output 0 (tip.displacement.2)
+    np.savez(tmp_path / "resume.npz", **kept)
+    codes, logs = run_processes(case_file, tmp_path, "resume", tmp_path / "resume.npz")
+    assert codes == [0, 0], logs
+    assert "sweep: 4 of 8 points from the checkpoint" in logs[0]
+    table, full = rows(tmp_path / "resume.csv"), rows(two_processes[0])
+    assert float(table[1]["tip.displacement.2"]) == 12345.0
+    table[1]["tip.displacement.2"] = full[1]["tip.displacement.2"]
+    same_table(table, full, rtol=0.0)
+
+
+def test_import_leaves_the_environment_and_host_devices_opts_in():
+    """`import morphjax.sweep` sets nothing, even with forced host devices asked for; `host_devices(2)` gives
+    2 devices and a pool of threads to match (NPROC), and refuses once JAX's backend has started."""
+    script = textwrap.dedent("""
+        import os
+        before = dict(os.environ)
+        import morphjax.sweep
+        from morphjax.sweep import host_devices
+        drop = lambda env: {k: v for k, v in env.items() if k != "OPENBLAS_NUM_THREADS"}  # morphjax's, issue 12
+        assert drop(os.environ) == drop(before) and "NPROC" not in os.environ
+        host_devices(2)
+        import jax
+        assert len(jax.devices()) == 2 and int(os.environ["NPROC"]) >= 4
+        try:
+            host_devices(3)
+        except RuntimeError as exc:
+            print("refused:", exc)
+    """)
+    env = {**ENV, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    env.pop("NPROC", None)
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "refused: jax_num_cpu_devices config should be updated before backends are initialized" in done.stdout
