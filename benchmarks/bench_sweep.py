@@ -1,0 +1,160 @@
+"""Sweep benchmark (issue 17): 256 flight points of the HALE wing (16 elements, speed 15-30 m/s and alpha 1-3
+deg at random), `morphjax.sweep` in chunks of 32 points with 1 process, with 2 processes (`jax.distributed` on
+localhost, one device each) and with 2 forced host devices in one process (`sweep.host_devices(2)`); beside
+them a Python loop of single solves of the same points, in the 1-process run. Every configuration runs in
+fresh processes and sweeps twice: the first sweep compiles, the second is the run time (compile time = first -
+second). Points per second, the per-point cost against the loop's, the outputs of all three against each
+other, the machine and its load average before and after each configuration. Aim (issue 17): 2 processes at
+least 1.7x one. Writes sweep.json and sweep.md to benchmarks/results (or -o DIR).
+Run: .venv/bin/python benchmarks/bench_sweep.py [--points N] [-o DIR]  (e.g. --points 8 -o /tmp/s: a check)
+"""
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+OUT = Path(__file__).parent / "results"
+CHUNK = 32
+INPUTS = ["flight.speed", "flight.alpha"]
+OUTPUTS = ["aero.CL", "aero.CD", "root.bending_moment", "tip.displacement.2"]
+CONFIGS = {"1 process": dict(processes=1, devices=1), "2 processes": dict(processes=2, devices=1),
+           "2 host devices": dict(processes=1, devices=2)}
+
+
+def points(n):
+    rng = np.random.default_rng(17)
+    return np.stack([rng.uniform(15.0, 30.0, n), rng.uniform(1.0, 3.0, n)], axis=1)
+
+
+def worker(config, n, save, coordinator=None, process_id=0):
+    """One process of a configuration: its timings (JSON on stdout, process 0) and outputs (`save`, .npz)."""
+    from morphjax.sweep import host_devices, initialize, sweep  # (morphjax.sweep is also the function)
+
+    if CONFIGS[config]["devices"] > 1:
+        host_devices(CONFIGS[config]["devices"])
+    if CONFIGS[config]["processes"] > 1:
+        initialize(coordinator, CONFIGS[config]["processes"], process_id, timeout=300)
+    import jax
+
+    import morphjax  # noqa: F401  (float64)
+    from morphjax.sensitivity import case_function
+    from morphjax.studies import hale
+
+    f = case_function(hale.case(alpha=2.0), INPUTS, OUTPUTS, with_status=True)
+    x = points(n)
+    t0 = time.perf_counter()
+    sweep(f, x, chunk_size=CHUNK, progress=False)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    y, status = sweep(f, x, chunk_size=CHUNK, progress=False)
+    run = time.perf_counter() - t0
+    row = {"config": config, **CONFIGS[config], "points": n, "chunk": CHUNK, "compile_s": first - run, "run_s": run,
+           "points_per_s": n / run, "per_point_ms": 1e3 * run / n, "devices_seen": jax.device_count(),
+           "converged": int(np.sum(status.converged)), "newton_iterations": int(np.sum(status.iterations))}
+    if config == "1 process":  # the loop of single solves of the same points
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(x[0]))
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for p in x:
+            jax.block_until_ready(f(p))
+        loop = time.perf_counter() - t0
+        row |= {"loop_compile_s": first - loop / n, "loop_run_s": loop, "loop_per_point_ms": 1e3 * loop / n}
+    if process_id == 0:
+        np.savez(save, y=y, converged=status.converged)
+        print(json.dumps(row))
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def measure(config, n, folder):
+    """Run a configuration in fresh processes: its row, with the load average before and after."""
+    save = Path(folder) / f"{config.replace(' ', '_')}.npz"
+    command = [sys.executable, __file__, "--worker", config, "--points", str(n), "--save", str(save)]
+    before = os.getloadavg()
+    if CONFIGS[config]["processes"] == 1:
+        children = [subprocess.Popen(command, stdout=subprocess.PIPE, text=True)]
+    else:
+        address = f"localhost:{free_port()}"
+        children = [subprocess.Popen(command + ["--coordinator", address, "--process-id", str(i)],
+                                     stdout=subprocess.PIPE, text=True) for i in range(CONFIGS[config]["processes"])]
+    outputs = [c.communicate(timeout=3600)[0] for c in children]
+    if any(c.returncode for c in children):
+        raise RuntimeError(f"{config}: exit statuses {[c.returncode for c in children]}")
+    return json.loads(outputs[0]) | {"load_before": list(before), "load_after": list(os.getloadavg())}, save
+
+
+def main(n, out):
+    from bench_beam import machine
+
+    start_load = list(os.getloadavg())
+    with tempfile.TemporaryDirectory() as folder:
+        rows, saved = [], {}
+        for config in CONFIGS:
+            row, saved[config] = measure(config, n, folder)
+            rows.append(row)
+        ref = np.load(saved["1 process"])
+        for row in rows:
+            other = np.load(saved[row["config"]])
+            ok = ref["converged"] & other["converged"]
+            row["same_status"] = bool(np.array_equal(ref["converged"], other["converged"]))
+            row["max_relative_difference"] = float(np.max(np.abs(other["y"][ok] - ref["y"][ok]) /
+                                                          np.maximum(np.abs(ref["y"][ok]), 1e-300), initial=0.0))
+    one, loop = rows[0]["points_per_s"], rows[0]["loop_per_point_ms"]
+    for row in rows:
+        row["speedup"] = row["points_per_s"] / one
+        row["per_point_over_loop"] = row["per_point_ms"] / loop
+    report = {"benchmark": f"HALE wing (16 elements), {n} flight points (speed 15-30 m/s, alpha 1-3 deg), chunks of "
+                           f"{CHUNK}", "machine": machine(), "load_average_before": start_load,
+              "load_average_after": list(os.getloadavg()), "outputs": OUTPUTS, "rows": rows}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sweep.json").write_text(json.dumps(report, indent=1))
+    lines = [f"# Sweep benchmark: {report['benchmark']}\n", f"Machine: {report['machine']}; load average (1, 5, 15 "
+             f"min) {fmt(start_load)} before, {fmt(report['load_average_after'])} after.\n",
+             f"Loop of single solves (1 process, 1 device): {loop:.2f} ms per point, compile "
+             f"{rows[0]['loop_compile_s']:.1f} s.\n",
+             "| configuration | processes x devices | compile (s) | run (s) | points/s | per point (ms) | "
+             "per point / loop | speed-up over 1 process | converged | same as 1 process (rel.) | load before, after |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['config']} | {r['processes']} x {r['devices']} | {r['compile_s']:.1f} | {r['run_s']:.2f} | "
+              f"{r['points_per_s']:.1f} | {r['per_point_ms']:.2f} | {r['per_point_over_loop']:.2f} | "
+              f"{r['speedup']:.2f} | {r['converged']} of {r['points']} | "
+              f"{'yes' if r['same_status'] else 'NO'}, {r['max_relative_difference']:.1e} | "
+              f"{r['load_before'][0]:.2f}, {r['load_after'][0]:.2f} |" for r in rows]
+    lines.append(f"\nAim (issue 17): 2 processes at least 1.7x one. Measured: {rows[1]['speedup']:.2f}x (2 forced "
+                 f"host devices in one process: {rows[2]['speedup']:.2f}x).")
+    (out / "sweep.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def fmt(load):
+    return ", ".join(f"{v:.2f}" for v in load)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, default=256)
+    parser.add_argument("-o", "--output", type=Path, default=OUT)
+    parser.add_argument("--worker", choices=list(CONFIGS), help=argparse.SUPPRESS)
+    parser.add_argument("--save", help=argparse.SUPPRESS)
+    parser.add_argument("--coordinator", help=argparse.SUPPRESS)
+    parser.add_argument("--process-id", type=int, default=0, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        worker(args.worker, args.points, args.save, args.coordinator, args.process_id)
+    else:
+        main(args.points, args.output)
