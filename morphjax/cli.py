@@ -1,8 +1,8 @@
 """The `morphjax` command: solve or check a case file, run the validation cases, run the ATR 42 winglet study.
 
 Exit status: 0 done (a converged solve), 1 a solve that did not converge (the partial result is still
-written) or a multi-process sweep that lost a process, 2 an invalid case or command line (a message naming
-the key, before anything is solved)."""
+written) or a multi-process sweep that lost a process (or jaxlib aborts it: 134), 2 an invalid case or
+command line (a message naming the key, before anything is solved)."""
 
 import argparse
 import os

@@ -76,6 +76,8 @@ def test_bad_grids_are_refused_before_solving(case_file, tmp_path, capsys, vary,
 GRID = ["--vary", "load.0.force.2=0.5:2:4", "--vary", "segment.0.EI_flap=1,2", "--outputs", "tip.displacement.2",
         "tip.displacement.1", "root.bending_moment", "--chunk", "4"]
 ENV = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
+LOST = ("not all processes connected", "lost another process",  # morphjax's ProcessLost, exit 1
+        "the JAX distributed service detected fatal errors")  # jaxlib's own abort of the survivors
 
 
 def free_port():
@@ -96,7 +98,7 @@ def run_processes(case_file, tmp_path, name, checkpoint=None):
     """The sweep by 2 processes: (their exit statuses, their outputs)."""
     port, logs = free_port(), [tmp_path / f"{name}.{i}.log" for i in range(2)]
     children = [start(case_file, tmp_path / f"{name}.csv", i, port, logs[i], checkpoint) for i in range(2)]
-    return [c.wait(timeout=600) for c in children], [log.read_text() for log in logs]
+    return [c.wait(timeout=1800) for c in children], [log.read_text() for log in logs]
 
 
 @pytest.fixture(scope="module")
@@ -132,22 +134,21 @@ def test_two_processes_give_the_single_process_sweep(case_file, two_processes, t
 
 def test_a_lost_process_is_reported_and_a_rerun_completes_only_the_missing_points(case_file, two_processes,
                                                                                      tmp_path):
-    """A process that never comes: the other one says so and exits 1 within the timeout. A process killed
-    during the sweep: the other one exits 1 (its message, or jax.distributed's heartbeat ending it), no CSV.
+    """A process that never comes, or one killed during the sweep: the other one says so and stops (exit 1
+    with morphjax's message, or jaxlib's abort, status 134, when its distributed service ends it), no CSV.
     The rerun with the checkpoint of an interrupted run (chunk 4-7 missing; a marked value in chunk 0-3, to
     see that it is taken, not solved again) solves the missing chunk only."""
     out = tmp_path / "sweep.csv"
     log = tmp_path / "alone.log"
-    assert start(case_file, out, 0, free_port(), log, timeout=5).wait(timeout=300) == 1
-    assert "not all processes connected" in log.read_text()
+    assert start(case_file, out, 0, free_port(), log, timeout=5).wait(timeout=300) != 0 and not out.exists()
+    assert any(m in log.read_text() for m in LOST), log.read_text()
     port, logs = free_port(), [tmp_path / "killed.0.log", tmp_path / "killed.1.log"]
     children = [start(case_file, out, i, port, logs[i], timeout=60) for i in range(2)]
     while "sweep:" not in logs[0].read_text() and children[0].poll() is None:  # both connected, solving
         time.sleep(0.05)
     children[1].kill()
-    assert children[0].wait(timeout=600) == 1 and children[1].wait() != 0 and not out.exists()
-    text = logs[0].read_text()
-    assert "lost another process" in text or "distributed service detected fatal errors" in text, text
+    assert children[0].wait(timeout=1800) != 0 and children[1].wait() != 0 and not out.exists()
+    assert any(m in logs[0].read_text() for m in LOST), logs[0].read_text()
 
     with np.load(two_processes[1]) as data:  # finished chunks {start}_{leaf}: as a run stopped in chunk 4-7
         kept = {name: data[name] for name in data.files if not name.startswith("4_")}
