@@ -91,7 +91,8 @@ def initialize(coordinator, num_processes, process_id, timeout=300):
     JAX's backend. timeout (s): how long to wait for all processes to connect, how long a silent process (no
     heartbeat) is given before it is declared dead (which ends the others), and how long the exit waits for
     the others. Raises CaseError for a malformed address or id, ProcessLost when the processes do not all
-    connect in time."""
+    connect in time (jaxlib 0.10 mostly aborts the process itself then: "the JAX distributed service
+    detected fatal errors", status 134)."""
     host, sep, port = str(coordinator).rpartition(":")
     if not sep or not host or not port.isdigit():
         raise CaseError(f"coordinator {coordinator!r}: write HOST:PORT")
