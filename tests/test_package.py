@@ -111,7 +111,6 @@ def module_imports(name):
 
 
 MODULES = set(public_modules())
-UNDECLARED = {"morphjax.sweep"}  # its __all__ comes with the change that makes its NPROC default opt-in
 
 
 def test_no_import_circle():
@@ -150,7 +149,7 @@ def test_every_module_declares_its_public_names():
         import morphjax
         print(json.dumps({"missing": missing, "star": sorted(set(star) - {"__builtins__"}),
                           "all": sorted(morphjax.__all__)}))
-        """, *sorted(MODULES - UNDECLARED))
+        """, *sorted(MODULES))
     result = json.loads(out)
     assert {m for m, names in result["missing"].items() if names is None} == set(), "modules without __all__"
     assert all(names == [] for names in result["missing"].values()), result["missing"]

@@ -18,13 +18,15 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = [
     "MIRROR", "PanelGeometry", "Surface", "chord_lengths", "developed_area", "element_ends", "panel_from_ends",
     "panel_geometry",
 ]
 
-MIRROR = jnp.array([1.0, -1.0, 1.0])  # reflection about the symmetry plane y = 0
+# numpy, not jnp: a jnp array here would start JAX's backend on import (too early for jax.distributed)
+MIRROR = np.array([1.0, -1.0, 1.0])  # reflection about the symmetry plane y = 0
 
 
 class Surface(NamedTuple):
