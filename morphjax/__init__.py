@@ -3,8 +3,9 @@
 Importing morphjax switches JAX to float64 (``jax_enable_x64``): the Newton solves and the
 finite-difference checks of the gradients need it, and a solve started with it turned off again fails
 with a message naming the setting (`solver.require_float64`). Nothing else of the host process changes
-on import (environment variables, BLAS threads, the matplotlib backend); the `morphjax` command runs its
-own process with one OpenBLAS thread (README, "Threads").
+on import (environment variables, BLAS threads, the matplotlib backend), and no JAX backend starts, so
+`morphjax.sweep.initialize` (`jax.distributed`) and `morphjax.sweep.host_devices(n)` can still be called
+after it; the `morphjax` command runs its own process with one OpenBLAS thread (README, "Threads").
 """
 
 import jax
