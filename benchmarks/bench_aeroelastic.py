@@ -1,87 +1,120 @@
-"""Static aeroelastic benchmark (issue 4): the HALE wing, 20 elements / 20 panels on the half span.
+"""Static aeroelastic benchmark (issues 4 and 13): the HALE wing, 20 elements / 20 panels on the half span,
+25 m/s, alpha 2 deg, solved from the undeformed state, for EA = GA_chord = GA_normal = 1e9 and 1e8 N, beside
+OpenAeroStruct's aerostructural analysis of the same wing (linear tube beam, its E*A matched, started from zero
+each time) when the `openaerostruct` extra is installed; and `solve_case` (compiled, no energy path) beside the
+compiled solve of the same case.
 
-morphjax: compile time, warm untrimmed solve from the undeformed state, warm trimmed solve, Newton iterations
-and continuation steps. Beside it, in the same run when the `openaerostruct` extra is installed,
-OpenAeroStruct's aerostructural analysis of the same wing (linear tube beam, started from zero each time).
-Writes benchmarks/results/aeroelastic.json and .md. Run: .venv/bin/python benchmarks/bench_aeroelastic.py
+morphjax is timed through `case_function` (what an optimiser or a sweep calls); every program is run once
+first (compilation) and then timed with the others in alternating rounds, in one process (`harness`), with
+OpenBLAS at 1 thread for both codes. On a loaded machine the ratios are not published.
+Writes benchmarks/results/aeroelastic.json and .md.
+Run: .venv/bin/python benchmarks/bench_aeroelastic.py [--quick] [--out DIR]
 """
 
-import json
-import sys
-import time
-from pathlib import Path
-
-import jax
 import numpy as np
 
-import morphjax  # noqa: F401
-from morphjax.api import aeroelastic_problem, solver_options
-from morphjax.case import load_case
-from morphjax.equilibrium import solve_aeroelastic
-from morphjax.model import build_model
-from morphjax.studies import hale
+import cases
+import harness
+import oas_model
+import oas_timing
+from morphjax import solve_case
+from morphjax.sensitivity import case_function
+from oas_wing import tube_for_axial
 
-sys.path.insert(0, str(Path(__file__).parent))
-from bench_beam import machine  # noqa: E402
-import oas_reference  # noqa: E402
-
-OUT = Path(__file__).parent / "results"
-ELEMENTS = 20
+OUTPUTS = ["tip.position.2", "aero.CL", "aero.lift"]
+EAS = (1e9, 1e8)
 
 
-def timed_solve(case, repeats):
-    """(solution, compile time s, warm solve times s) of `solve_aeroelastic` for a validated case."""
-    topology, config, params = aeroelastic_problem(case, build_model(case))
-    options = solver_options(case)
-    t0 = time.perf_counter()
-    compiled = solve_aeroelastic.lower(topology, config, params, options).compile()
-    compile_s = time.perf_counter() - t0
-    sol = compiled(params)
-    jax.block_until_ready(sol)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(params))
-        times.append(time.perf_counter() - t0)
-    return sol, compile_s, times
+def morphjax_program(case, inputs):
+    """(zero-argument solve from the undeformed state, its row) of `case_function(case, inputs, OUTPUTS)`;
+    compile_s: its first call."""
+    f = case_function(case, inputs, OUTPUTS, with_status=True)
+    (y, status), first_s = harness.first_call(lambda: f(f.x0))
+    y = np.asarray(y)
+    return (lambda: f(f.x0)), cases.status_row(status) | {"compile_s": first_s, "tip_z_m": float(y[0]),
+                                                          "CL": float(y[1]), "lift_N": float(y[2])}
 
 
-def bench(trimmed, repeats=20):
-    weight = 280.0 if trimmed else 0.0  # about the untrimmed 2 deg lift, so alpha stays near 2 deg
-    case = load_case(hale.case(alpha=2.0 if not trimmed else 1.0, elements=ELEMENTS, weight=weight))
-    sol, compile_s, times = timed_solve(case, repeats)
-    return {"case": "trimmed" if trimmed else "untrimmed, alpha 2 deg", "compile_s": compile_s,
-            "warm_ms": 1e3 * float(np.median(times)), "best_ms": 1e3 * float(np.min(times)),
-            "newton_iterations": int(sol.status.iterations), "continuation_steps": int(sol.status.steps),
-            "converged": bool(sol.status.converged), "alpha_deg": float(np.degrees(sol.state.alpha)),
-            "tip_z_m": float(sol.state.x[-1, 2]), "lift_N": float(sol.aero.lift)}
+def programs():
+    """{name: program}, {name: untimed set-up}, {name: row} of everything this benchmark times."""
+    run, setup, rows = {}, {}, {}
+    for EA in EAS:
+        name = f"morphjax, EA {EA:g}"
+        run[name], rows[name] = morphjax_program(cases.hale(EA=EA), ["flight.alpha"])
+        rows[name] |= {"code": "morphjax (nonlinear)", "case": "untrimmed, alpha 2 deg", "EA_N": EA}
+        if oas_model.available():
+            name = f"OpenAeroStruct, EA {EA:g}"
+            radius, thickness = tube_for_axial(EA)
+            prob = oas_model.hale_problem(cases.ELEMENTS, radius=radius, thickness=thickness)
+            run[name], setup[name] = oas_timing.analysis(prob)
+            rows[name] = {"code": "OpenAeroStruct (linear tube)", "case": "untrimmed, alpha 2 deg", "EA_N": EA,
+                          "tube": {"radius_m": radius, "thickness_m": thickness},
+                          **oas_timing.count_iterations(prob), **oas_model.results(prob)}
+    name = "morphjax, trimmed"
+    run[name], rows[name] = morphjax_program(cases.hale(alpha=1.0, weight=280.0), ["flight.weight"])
+    rows[name] |= {"code": "morphjax (nonlinear)", "case": "trimmed to 280 N from alpha 1 deg", "EA_N": 1e9}
+    case = cases.hale()
+    run["solve_case"] = lambda: solve_case(case)
+    rows["solve_case"] = {"code": "morphjax `solve_case`", "case": "untrimmed, alpha 2 deg", "EA_N": 1e9}
+    run["compiled solve"], compile_s, solution = cases.compiled_solve(case)
+    rows["compiled solve"] = {"code": "morphjax `solve_aeroelastic`, compiled", "case": "untrimmed, alpha 2 deg",
+                              "EA_N": 1e9, "compile_s": compile_s, **cases.status_row(solution.status)}
+    return run, setup, rows
+
+
+def targets(rows, loaded):
+    """Issue 13's targets measured here."""
+    out = []
+    for EA in EAS:
+        ours, theirs = rows[f"morphjax, EA {EA:g}"], rows.get(f"OpenAeroStruct, EA {EA:g}")
+        what = f"HALE 20/20, 2 deg, from the undeformed state, EA = GA = {EA:g} N"
+        if theirs is None:
+            out.append(harness.target(what, ">= 10x faster than OAS's analysis",
+                                      f"morphjax {harness.ms(ours['best_s'])} ms; OpenAeroStruct not installed", None))
+            continue
+        r = harness.ratio(theirs["best_s"], ours["best_s"], loaded)
+        out.append(harness.target(what, ">= 10x faster than OAS's analysis (aim: morphjax 3 ms)",
+                                  f"{r:.1f}x (OAS {harness.ms(theirs['best_s'])} ms, morphjax "
+                                  f"{harness.ms(ours['best_s'])} ms)" if r is not None else "",
+                                  r is not None and r >= 10.0, loaded, comparative=True))
+    r = rows["solve_case"]["best_s"] / rows["compiled solve"]["best_s"]
+    out.append(harness.target("`solve_case` (compiled, no energy path) / compiled solve, HALE EA 1e9",
+                              "<= 2", f"{r:.2f} ({harness.ms(rows['solve_case']['best_s'])} / "
+                              f"{harness.ms(rows['compiled solve']['best_s'])} ms)", r <= 2.0, loaded))
+    return out
+
+
+def markdown(report):
+    lines = harness.header(f"Static aeroelastic benchmark: {report['benchmark']}", report)
+    lines += ["Every program compiled (run) once, then timed in alternating rounds with the others "
+              f"({report['rounds']} rounds); best and median wall time; OpenBLAS at 1 thread. OpenAeroStruct's "
+              "tube has the wing's EI and GJ and the EA of the row (`oas_wing.tube_for_axial`).\n",
+              "| code | case | EA (N) | compile (s) | best (ms) | median (ms) | iterations | steps | tip z (m) |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r in report["rows"]:
+        its = (f"{r['coupled_iterations_last_solve']} (NLBGS)" if "coupled_iterations_last_solve" in r
+               else r.get("newton_iterations", "-"))
+        tip = r.get("tip_z_m")
+        lines.append(f"| {r['code']} | {r['case']} | {r['EA_N']:g} | {r['compile_s']:.1f} | "
+                     f"{harness.ms(r['best_s'])} | {harness.ms(r['median_s'])} | {its} | "
+                     f"{r.get('continuation_steps', '-')} | {'-' if tip is None else f'{tip:.3f}'} |")
+    lines += harness.targets_section(report["targets"], note=None if report["openaerostruct"] else oas_model.ABSENT)
+    return lines
 
 
 def main():
-    rows = [bench(False), bench(True)]
-    oas = None
-    if oas_reference.available():
-        oas = oas_reference.time_analysis(oas_reference.hale_problem(n_panels_half=ELEMENTS), repeats=10)
-        oas = {k: oas[k] for k in ("best_s", "median_s", "coupled_iterations_last_solve", "tip_z_m", "CL")}
-    report = {"benchmark": f"HALE wing, {ELEMENTS} elements / panels on the half span, 25 m/s",
-              "machine": machine(), "morphjax": rows, "openaerostruct": oas}
-    OUT.mkdir(exist_ok=True)
-    (OUT / "aeroelastic.json").write_text(json.dumps(report, indent=1))
-    lines = [f"# Static aeroelastic benchmark: {report['benchmark']}\n", f"Machine: {report['machine']}\n",
-             "| code | case | compile (s) | warm median (ms) | best (ms) | Newton its | steps | tip z (m) |",
-             "|---|---|---|---|---|---|---|---|"]
-    lines += [f"| morphjax (nonlinear) | {r['case']} | {r['compile_s']:.1f} | {r['warm_ms']:.1f} | "
-              f"{r['best_ms']:.1f} | "
-              f"{r['newton_iterations']} | {r['continuation_steps']} | {r['tip_z_m']:.3f} |" for r in rows]
-    if oas:
-        lines.append(f"| OpenAeroStruct (linear tube) | untrimmed, alpha 2 deg | - | {1e3 * oas['median_s']:.1f} | "
-                     f"{1e3 * oas['best_s']:.1f} | {oas['coupled_iterations_last_solve']} (NLBGS) | - | "
-                     f"{oas['tip_z_m']:.3f} |")
-        ratio = oas["best_s"] * 1e3 / rows[1]["best_ms"]
-        lines.append(f"\nOpenAeroStruct analysis time / morphjax trimmed solve time (best of each): {ratio:.1f}x "
-                     "(target: at least 10x)")
-    (OUT / "aeroelastic.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    args = harness.options(__doc__)
+    rounds = 3 if args.quick else 30
+    with harness.Load() as load, harness.blas_threads(1):
+        run, setup, rows = programs()
+        timings = harness.time_rounds(run, rounds, setup)
+    harness.add_timings(rows, timings)
+    report = {"benchmark": f"HALE wing, {cases.ELEMENTS} elements / panels on the half span, 25 m/s",
+              "machine": harness.machine(), "load": load.record(), "rounds": rounds, "quick": args.quick,
+              "openaerostruct": oas_timing.versions() if oas_model.available() else None,
+              "rows": list(rows.values())}
+    report["targets"] = targets(rows, load.loaded)
+    harness.write("aeroelastic", report, markdown(report), args.out)
 
 
 if __name__ == "__main__":

@@ -1,67 +1,58 @@
-"""Beam benchmark (issue 2): cantilever at P L^2/EI = 10, 40 and 200 elements.
-
-Reports compile time apart from warm solve time (median and best of the repeats: other processes may share
-the CPU), Newton iterations and continuation steps; writes benchmarks/results/beam.json and beam.md.
-Target (issue 2): the 40-element solve under 10 ms warm. Run: .venv/bin/python benchmarks/bench_beam.py
+"""Beam benchmark (issue 2): cantilever under a dead tip load at P L^2/EI = 10, 40 and 200 elements
+(`morphjax.studies.beams`, its [solver] table dropped: the defaults). The compiled `solve_structure`, timed in
+alternating rounds (`harness`): compile time apart from run time, Newton iterations and continuation steps.
+Target (issue 2): the 40-element solve under 10 ms. Writes benchmarks/results/beam.json and beam.md.
+Run: .venv/bin/python benchmarks/bench_beam.py [--quick] [--out DIR]
 """
 
-import json
-import platform
-import time
-from pathlib import Path
-
 import jax
-import numpy as np
 
-import morphjax  # noqa: F401
-from morphjax import solver
+import harness
 from morphjax.case import load_case
 from morphjax.equilibrium import solve_structure
 from morphjax.model import build_model
+from morphjax.problem import solver_options
 from morphjax.studies import beams
 
-OUT = Path(__file__).parent / "results"
+ELEMENTS = (40, 200)
+MAX_SOLVE_S = 0.010  # issue 2: 40 elements
 
 
-def machine():
-    return f"{platform.processor() or platform.machine()}, {jax.local_device_count()} x {jax.devices()[0].platform}, " \
-           f"{__import__('os').cpu_count()} cores, jax {jax.__version__}"
-
-
-def bench(elements, repeats=50):
-    model = build_model(load_case(beams.tip_load_case(10.0, elements=elements)))
-    options = solver.Options(steps=1)
-    args = (model.topology, model.beam, model.loads, options)
-    t0 = time.perf_counter()
-    compiled = solve_structure.lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    sol = compiled(model.beam, model.loads)
-    jax.block_until_ready(sol)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(model.beam, model.loads))
-        times.append(time.perf_counter() - t0)
-    return {"elements": elements, "compile_s": compile_s, "warm_solve_ms": 1e3 * float(np.median(times)),
-            "best_ms": 1e3 * float(np.min(times)), "newton_iterations": int(sol.status.iterations),
-            "continuation_steps": int(sol.status.steps),
-            "converged": bool(sol.status.converged), "tip_w_over_L": float(sol.state.x[-1, 2])}
+def program(elements):
+    """(zero-argument compiled solve, compile time s, solution) of the tip-load cantilever."""
+    source = beams.tip_load_case(10.0, elements=elements)
+    source.pop("solver")
+    case = load_case(source)
+    model = build_model(case)
+    run, compile_s = harness.aot(solve_structure, model.topology, model.beam, model.loads, solver_options(case))
+    return (lambda: run(model.beam, model.loads)), compile_s, jax.block_until_ready(run(model.beam, model.loads))
 
 
 def main():
-    rows = [bench(40), bench(200, repeats=10)]
-    OUT.mkdir(exist_ok=True)
-    report = {"benchmark": "cantilever, dead tip load P L^2/EI = 10", "machine": machine(), "rows": rows}
-    (OUT / "beam.json").write_text(json.dumps(report, indent=1))
-    lines = [f"# Beam benchmark\n\nMachine: {report['machine']}\n", "| elements | compile (s) | warm median (ms) | "
-             "best (ms) | Newton iterations | steps | w/L |", "|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['elements']} | {r['compile_s']:.1f} | {r['warm_solve_ms']:.2f} | {r['best_ms']:.2f} | "
-              f"{r['newton_iterations']} | {r['continuation_steps']} | {r['tip_w_over_L']:.5f} |" for r in rows]
-    lines.append(f"\nTarget (issue 2): 40 elements under 10 ms warm: "
-                 f"{'met' if rows[0]['warm_solve_ms'] < 10.0 else 'not met'} "
-                 f"(median {rows[0]['warm_solve_ms']:.2f} ms)")
-    (OUT / "beam.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    args = harness.options(__doc__)
+    rounds = 3 if args.quick else 30
+    run, rows = {}, {}
+    with harness.Load() as load:
+        for n in ELEMENTS:
+            run[n], compile_s, sol = program(n)
+            rows[n] = {"elements": n, "compile_s": compile_s, "newton_iterations": int(sol.status.iterations),
+                       "continuation_steps": int(sol.status.steps), "converged": bool(sol.status.converged),
+                       "tip_w_over_L": float(sol.state.x[-1, 2])}
+        timings = harness.time_rounds(run, rounds)
+    harness.add_timings(rows, timings)
+    report = {"benchmark": "cantilever, dead tip load P L^2/EI = 10", "machine": harness.machine(),
+              "load": load.record(), "rounds": rounds, "quick": args.quick, "rows": list(rows.values())}
+    best = rows[40]["best_s"]
+    report["targets"] = [harness.target("40 elements, compiled solve", f"< {harness.ms(MAX_SOLVE_S)} ms",
+                                        f"{harness.ms(best)} ms", best < MAX_SOLVE_S, load.loaded)]
+    lines = harness.header("Beam benchmark", report)
+    lines += ["| elements | compile (s) | best (ms) | median (ms) | Newton iterations | steps | w/L |",
+              "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['elements']} | {r['compile_s']:.1f} | {1e3 * r['best_s']:.2f} | {1e3 * r['median_s']:.2f} | "
+              f"{r['newton_iterations']} | {r['continuation_steps']} | {r['tip_w_over_L']:.5f} |"
+              for r in report["rows"]]
+    lines += harness.targets_section(report["targets"], issue=2)
+    harness.write("beam", report, lines, args.out)
 
 
 if __name__ == "__main__":

@@ -6,28 +6,24 @@ and two 100-variable problems: ``beam100`` (beam2 with 100 segments, separable, 
 Every method starts from the same point; the error is the max-norm distance to a reference optimum
 (exact for the beams, from a 1-D root; SLSQP at ftol 1e-11 for O1, which agrees with REFERENCES.md O1
 to its 4 decimals, and for qcqp100).  Times: ``first`` includes JAX
-compilation (our methods), ``warm`` is the best of three repeated runs; for ``gcmma-jit`` (the whole loop
-in one ``lax.while_loop``) compilation is timed apart.  Writes benchmarks/results/optimize.json and .md.
+compilation (our methods), ``warm`` is the best of three alternating rounds (`harness.time_rounds`); for
+``gcmma-jit`` (the whole loop in one ``lax.while_loop``) compilation is timed apart.  Writes
+benchmarks/results/optimize.json and .md.
 
-    .venv/bin/python benchmarks/bench_optimize.py
+    .venv/bin/python benchmarks/bench_optimize.py [--quick] [--out DIR]
 """
 
-import json
-import os
-import platform
-import time
 from functools import partial
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import minimize as scipy_minimize
 
+import harness
 import morphjax  # noqa: F401  (float64)
 from morphjax.optimize import minimize, minimize_jax
 
-RESULTS = Path(__file__).parent / "results"
 TOL = 1e-6  # KKT tolerance of our methods (default of minimize)
 RUNS = [  # label, method, KKT tolerance
     ("gcmma", "gcmma", TOL),
@@ -141,98 +137,72 @@ PROBLEMS = {
 }
 
 
-def _best_of(k, run):
-    times, out = [], None
-    for _ in range(k):
-        t = time.perf_counter()
-        out = run()
-        times.append(time.perf_counter() - t)
-    return min(times), out
-
-
-def bench():
+def bench(rounds):
+    """Every method on every problem: each problem's programs run once first (our methods: compilation), then
+    timed in alternating rounds (`harness.time_rounds`): first = the first call, warm = the best round."""
     rows = []
     for name, (fun, x0, lower, upper, xref) in PROBLEMS.items():
         if xref is None:
             xref = slsqp(fun, x0, lower, upper, 1e-11)[0]
+        run, compile_s = {}, {}
         for label, method, tol in RUNS:
-            run = partial(minimize, fun, x0, (lower, upper), method=method, tol=tol, maxiter=500,
-                          verbose=False)
-            t = time.perf_counter()
-            run()
-            first = time.perf_counter() - t
-            warm, res = _best_of(3, run)
-            rows.append(dict(problem=name, method=label, nit=res.nit, nfev=res.nfev,
-                             success=bool(res.success), error=float(np.max(np.abs(res.x - xref))),
-                             fun=float(res.fun), time_first_s=first, time_warm_s=warm, compile_s=None))
-        # The whole loop jitted (JAX version of the same function).
-        jfun = jax.jit(partial(minimize_jax, fun, method="gcmma", maxiter=500))
+            run[label] = partial(minimize, fun, x0, (lower, upper), method=method, tol=tol, maxiter=500,
+                                 verbose=False)
+        # the whole loop jitted (JAX version of the same function), compiled apart
         args = (jnp.asarray(x0), (jnp.asarray(lower), jnp.asarray(upper)))
-        t = time.perf_counter()
-        compiled = jfun.lower(*args, tol=TOL).compile()
-        compile_s = time.perf_counter() - t
-        warm, res = _best_of(3, lambda: jax.block_until_ready(compiled(*args, tol=TOL)))
-        rows.append(dict(problem=name, method="gcmma-jit", nit=int(res.nit), nfev=int(res.nfev),
-                         success=bool(res.success), error=float(np.max(np.abs(np.asarray(res.x) - xref))),
-                         fun=float(res.fun), time_first_s=compile_s + warm, time_warm_s=warm,
-                         compile_s=compile_s))
+        compiled, compile_s["gcmma-jit"] = harness.aot(jax.jit(partial(minimize_jax, fun, method="gcmma",
+                                                                       maxiter=500, tol=TOL)), *args)
+        run["gcmma-jit"] = partial(compiled, *args)
         for ftol in (1e-6, 1e-10):
-            run = partial(slsqp, fun, x0, lower, upper, ftol)
-            warm, (x, nit, nfev, ok) = _best_of(3, run)
-            rows.append(dict(problem=name, method=f"scipy SLSQP ftol={ftol:g}", nit=nit, nfev=nfev,
-                             success=ok, error=float(np.max(np.abs(x - xref))), fun=float(fun(x)[0]),
-                             time_first_s=warm, time_warm_s=warm, compile_s=None))
+            run[f"scipy SLSQP ftol={ftol:g}"] = partial(slsqp, fun, x0, lower, upper, ftol)
+        out = {}
+        timings = harness.time_rounds(run, rounds, outputs=out)
+        for label, res in out.items():
+            if label.startswith("scipy"):
+                x, nit, nfev, ok = res
+                value = float(fun(x)[0])
+            else:
+                x, nit, nfev, ok, value = (np.asarray(res.x), int(res.nit), int(res.nfev), bool(res.success),
+                                           float(res.fun))
+            t = timings[label]
+            rows.append(dict(problem=name, method=label, nit=nit, nfev=nfev, success=ok,
+                             error=float(np.max(np.abs(x - xref))), fun=value,
+                             time_first_s=t["first_s"] + compile_s.get(label, 0.0), time_warm_s=t["best_s"],
+                             compile_s=compile_s.get(label)))
         print(f"done: {name}", flush=True)
     return rows
 
 
-def machine():
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            names = [line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")]
-        cpu = names[0] if names else cpu
-    except OSError:
-        pass
-    return dict(cpu=cpu, cores=os.cpu_count(), python=platform.python_version(), jax=jax.__version__,
-                backend=jax.default_backend(), platform=platform.platform())
-
-
-def markdown(rows, info):
-    lines = [
-        "# morphjax.optimize beside scipy SLSQP",
-        "",
-        f"Machine: {info['cpu']}, {info['cores']} cores, JAX {info['jax']} ({info['backend']}), "
-        f"Python {info['python']}.  Our methods stop at KKT residual {TOL:g} (unless shown); SLSQP at the "
-        "ftol shown.",
+def markdown(report):
+    lines = harness.header("morphjax.optimize beside scipy SLSQP", report) + [
+        f"Our methods stop at KKT residual {TOL:g} (unless shown); SLSQP at the ftol shown.",
         "`nfev`: calls of fun (value and gradients together; SLSQP's value/gradient calls at one point "
         "counted once).  `error`: max |x - x_ref| (exact optimum for the beams, SLSQP at ftol 1e-11 for "
         "O1 and qcqp100).  "
         "`first`: first call, including the JAX compilation that earlier rows of the same problem size have "
-        "not done; `warm`: best of three; `compile`: jit of the whole loop (gcmma-jit).  The machine is "
-        "shared with other work, so times are indicative.",
+        f"not done; `warm`: best of {report['rounds']} alternating rounds; `compile`: jit of the whole loop "
+        "(gcmma-jit).",
         "",
         "| problem | method | success | nit | nfev | error | first (s) | warm (s) | compile (s) |",
         "|---|---|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for r in rows:
+    for r in report["rows"]:
         comp = "" if r["compile_s"] is None else f"{r['compile_s']:.2f}"
         lines.append(
             f"| {r['problem']} | {r['method']} | {r['success']} | {r['nit']} | {r['nfev']} | "
             f"{r['error']:.1e} | {r['time_first_s']:.3f} | {r['time_warm_s']:.4f} | {comp} |"
         )
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def main():
-    rows = bench()
-    info = machine()
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "optimize.json").write_text(json.dumps({"machine": info, "kkt_tol": TOL, "rows": rows},
-                                                      indent=2))
-    md = markdown(rows, info)
-    (RESULTS / "optimize.md").write_text(md)
-    print(md)
+    args = harness.options(__doc__)
+    rounds = 1 if args.quick else 3
+    with harness.Load() as load:
+        rows = bench(rounds)
+    report = {"machine": harness.machine(), "load": load.record(), "rounds": rounds, "quick": args.quick,
+              "kkt_tol": TOL, "rows": rows}
+    harness.write("optimize", report, markdown(report), args.out)
 
 
 if __name__ == "__main__":

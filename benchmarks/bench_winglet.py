@@ -2,7 +2,9 @@
 a fresh process without a compilation cache, compilation included) and the per-point morphing
 optimisations from the straight winglet, one after another (host-loop GCMMA) against all at once (one
 `jax.vmap` of `minimize_jax`). Writes benchmarks/results/winglet.json and .md.
-Run: .venv/bin/python benchmarks/bench_winglet.py [--skip-full]
+Each run records the load before and after it (`harness.Load`). --quick: only the --quick study and the
+--quick mission's optimisations, once each (a check that it runs).
+Run: .venv/bin/python benchmarks/bench_winglet.py [--skip-full] [--quick] [--out DIR]
 """
 
 import json
@@ -13,14 +15,11 @@ import tempfile
 import time
 from pathlib import Path
 
+import harness
 import morphjax  # noqa: F401
 from morphjax import design
 from morphjax.studies import atr42, winglet
 
-sys.path.insert(0, str(Path(__file__).parent))
-from bench_beam import machine  # noqa: E402
-
-OUT = Path(__file__).parent / "results"
 ROOT = Path(__file__).parent.parent
 
 
@@ -30,57 +29,56 @@ def timed_study(quick):
         env = {k: v for k, v in os.environ.items() if k != "MORPHJAX_CACHE"}
         cmd = [sys.executable, "-m", "morphjax.cli", "winglet", "-o", os.path.join(tmp, "out")]
         cmd += ["--quick"] if quick else []
-        load = os.getloadavg()[0]
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)
-        wall = time.perf_counter() - t0
+        with harness.Load() as load:
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)
+            wall = time.perf_counter() - t0
         results = json.loads(Path(tmp, "out", "results.json").read_text())
-    return {"wall_s": wall, "load_before": load, "load_after": os.getloadavg()[0],
+    return {"wall_s": wall, "load": load.record(),
             "relative_energy": {k: c["relative_energy"] for k, c in results["cases"].items()}}
 
 
-def independent(quick=True):
-    """Per-point morphing optimisations from the straight winglet: loop and batched, each compiled first."""
+def independent(quick=True, rounds=1):
+    """Per-point morphing optimisations from the straight winglet: loop and batched, each run once first
+    (compilation: the same problems and iteration limit, since minimize_jax is compiled per maxiter and batch
+    size), then timed in alternating rounds."""
     points = range(len(atr42.mission(quick)))
     original = winglet.original_wing(list(points), quick)
     allow = (1 + atr42.RBM_INCREASE) * max(original["rbm"])
     problems = [winglet._problem([k], quick, [1.0], allow) for k in points]
-    out = {}
-    for batched in (False, True):
-        # compile: the same problems and iteration limit (minimize_jax is compiled per maxiter and batch size)
-        design.solve_independent(problems, batched=batched, tol=winglet.TOL, maxiter=winglet.MAXITER)
-        load = os.getloadavg()[0]
-        t0 = time.perf_counter()
-        res = design.solve_independent(problems, batched=batched, tol=winglet.TOL, maxiter=winglet.MAXITER)
-        out["batched" if batched else "loop"] = {
-            "s": time.perf_counter() - t0, "load_before": load, "load_after": os.getloadavg()[0],
-            "objective": [r.fun for r in res], "nit": [r.nit for r in res]}
-    return out
+    run = {route: lambda batched=(route == "batched"): design.solve_independent(
+        problems, batched=batched, tol=winglet.TOL, maxiter=winglet.MAXITER) for route in ("loop", "batched")}
+    results = {}
+    with harness.Load() as load:
+        timings = harness.time_rounds(run, rounds, outputs=results)
+    return {route: harness.strip_times(timings[route]) | {"objective": [r.fun for r in results[route]],
+                                                          "nit": [r.nit for r in results[route]]}
+            for route in run} | {"load": load.record()}
 
 
 def main():
-    report = {"machine": machine(), "independent_quick": independent(True)}
-    report["quick"] = timed_study(True)
-    if "--skip-full" not in sys.argv:
-        report["full"] = timed_study(False)
-    OUT.mkdir(exist_ok=True)
-    (OUT / "winglet.json").write_text(json.dumps(report, indent=1))
+    args = harness.options(__doc__, **{"--skip-full": "leave out the full study"})
+    with harness.Load() as load:
+        report = {"machine": harness.machine(), "independent_quick": independent(True, 1 if args.quick else 3)}
+        report["quick"] = timed_study(True)
+        if not (args.skip_full or args.quick):
+            report["full"] = timed_study(False)
+    report["load"] = load.record()
     ind = report["independent_quick"]
-    lines = [f"# Winglet study benchmark\n\nMachine: {report['machine']}\n",
-             "| run | wall (s), compilation included | load before / after |", "|---|---|---|"]
+    lines = harness.header("Winglet study benchmark", report)
+    lines += ["| run | wall (s), compilation included | load before / after (1 min) |", "|---|---|---|"]
     for name in ("quick", "full"):
         if name in report:
             r = report[name]
             lines.append(f"| `morphjax winglet{' --quick' if name == 'quick' else ''}` | {r['wall_s']:.0f} | "
-                         f"{r['load_before']:.2f} / {r['load_after']:.2f} |")
+                         f"{r['load']['before'][0]:.2f} / {r['load']['after'][0]:.2f} |")
     lines += ["", f"Per-point morphing optimisations of the --quick mission ({len(ind['loop']['nit'])} points, "
-              "from the straight winglet, compiled first):", "",
-              "| route | time (s) | outer iterations | load before / after |", "|---|---|---|---|"]
+              f"from the straight winglet, compiled first; {harness.load_line(ind['load'])}):", "",
+              "| route | compile (s) | best (s) | outer iterations |", "|---|---|---|---|"]
     for name in ("loop", "batched"):
         r = ind[name]
-        lines.append(f"| {name} | {r['s']:.1f} | {r['nit']} | {r['load_before']:.2f} / {r['load_after']:.2f} |")
-    (OUT / "winglet.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+        lines.append(f"| {name} | {r['compile_s']:.1f} | {r['best_s']:.1f} | {r['nit']} |")
+    harness.write("winglet", report, lines, args.out)
 
 
 if __name__ == "__main__":
