@@ -180,7 +180,8 @@ def main():
     if args.vmapped_only:
         print(json.dumps(vmapped_rows(3 if not args.quick else 1, batches)))
         return
-    two_devices = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2", "OPENBLAS_NUM_THREADS": "1"}
+    two_devices = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2", "OPENBLAS_NUM_THREADS": "1",
+                   "NPROC": "4"}  # XLA:CPU pool threads for 2 devices (morphjax.sweep.host_threads)
     with harness.Load() as load, harness.blas_threads(1):
         run, rows = gradient_programs()
         sweep_run, sweep_rows = sweep_programs()
