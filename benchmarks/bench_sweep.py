@@ -95,11 +95,12 @@ def measure(config, n, folder):
     outputs = [c.communicate(timeout=3600)[0] for c in children]
     if any(c.returncode for c in children):
         raise RuntimeError(f"{config}: exit statuses {[c.returncode for c in children]}")
-    return json.loads(outputs[0]) | {"load_before": list(before), "load_after": list(os.getloadavg())}, save
+    row = json.loads(outputs[0].strip().splitlines()[-1])  # the last line: the row (JAX may print before it)
+    return row | {"load_before": list(before), "load_after": list(os.getloadavg())}, save
 
 
 def main(n, out):
-    from bench_beam import machine
+    import harness
 
     start_load = list(os.getloadavg())
     with tempfile.TemporaryDirectory() as folder:
@@ -119,10 +120,9 @@ def main(n, out):
         row["speedup"] = row["points_per_s"] / one
         row["per_point_over_loop"] = row["per_point_ms"] / loop
     report = {"benchmark": f"HALE wing (16 elements), {n} flight points (speed 15-30 m/s, alpha 1-3 deg), chunks of "
-                           f"{CHUNK}", "machine": machine(), "load_average_before": start_load,
+                           f"{CHUNK}", "machine": harness.describe(harness.machine()),
+              "load_average_before": start_load,
               "load_average_after": list(os.getloadavg()), "outputs": OUTPUTS, "rows": rows}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "sweep.json").write_text(json.dumps(report, indent=1))
     lines = [f"# Sweep benchmark: {report['benchmark']}\n", f"Machine: {report['machine']}; load average (1, 5, 15 "
              f"min) {fmt(start_load)} before, {fmt(report['load_average_after'])} after.\n",
              f"Loop of single solves (1 process, 1 device): {loop:.2f} ms per point, compile "
@@ -137,8 +137,7 @@ def main(n, out):
               f"{r['load_before'][0]:.2f}, {r['load_after'][0]:.2f} |" for r in rows]
     lines.append(f"\nAim (issue 17): 2 processes at least 1.7x one. Measured: {rows[1]['speedup']:.2f}x (2 forced "
                  f"host devices in one process: {rows[2]['speedup']:.2f}x).")
-    (out / "sweep.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    harness.write("sweep", report, lines, out)
 
 
 def fmt(load):
