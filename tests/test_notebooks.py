@@ -1,6 +1,7 @@
 """Issue 16: every notebook in notebooks/ runs top to bottom (nbclient) and shows at least one picture.
 
-Each notebook runs in a kernel of its own (a fresh process: nothing compiled is shared with this one). The
+Each notebook runs in a kernel of its own (a fresh process); its first cell turns the persistent compilation
+cache on, which in the suite is the run's own (MORPHJAX_CACHE, scripts/test.sh). The
 design notebook reads the ATR 42 study's results from MORPHJAX_WINGLET_DIR; the `winglet_dir` fixture runs
 `morphjax winglet --quick` once for it (about two minutes)."""
 
