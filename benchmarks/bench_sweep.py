@@ -1,9 +1,10 @@
 """Sweep benchmark (issue 17): 256 flight points of the HALE wing (16 elements, speed 15-30 m/s and alpha 1-3
 deg at random), `morphjax.sweep` in chunks of 32 points with 1 process, with 2 processes (`jax.distributed` on
-localhost, one device each) and with 2 forced host devices in one process (`sweep.host_devices(2)`); beside
+localhost, one device each), each of these also pinned to one core per process (`taskset -c i`), and with 2
+forced host devices in one process (`sweep.host_devices(2)`); beside
 them a Python loop of single solves of the same points, in the 1-process run. Every configuration runs in
 fresh processes and sweeps twice: the first sweep compiles, the second is the run time (compile time = first -
-second). Points per second, the per-point cost against the loop's, the outputs of all three against each
+second). Points per second, the per-point cost against the loop's, the outputs of all against each
 other, the machine and its load average before and after each configuration. Aim (issue 17): 2 processes at
 least 1.7x one. Writes sweep.json and sweep.md to benchmarks/results (or -o DIR).
 Run: .venv/bin/python benchmarks/bench_sweep.py [--points N] [-o DIR]  (e.g. --points 8 -o /tmp/s: a check)
@@ -27,7 +28,9 @@ OUT = Path(__file__).parent / "results"
 CHUNK = 32
 INPUTS = ["flight.speed", "flight.alpha"]
 OUTPUTS = ["aero.CL", "aero.CD", "root.bending_moment", "tip.displacement.2"]
-CONFIGS = {"1 process": dict(processes=1, devices=1), "2 processes": dict(processes=2, devices=1),
+CONFIGS = {"1 process": dict(processes=1, devices=1), "1 process, pinned": dict(processes=1, devices=1, pinned=True),
+           "2 processes": dict(processes=2, devices=1),
+           "2 processes, pinned": dict(processes=2, devices=1, pinned=True),
            "2 host devices": dict(processes=1, devices=2)}
 
 
@@ -86,11 +89,12 @@ def measure(config, n, folder):
     save = Path(folder) / f"{config.replace(' ', '_')}.npz"
     command = [sys.executable, __file__, "--worker", config, "--points", str(n), "--save", str(save)]
     before = os.getloadavg()
+    pin = (lambda i: ["taskset", "-c", str(i % os.cpu_count())]) if CONFIGS[config].get("pinned") else lambda i: []
     if CONFIGS[config]["processes"] == 1:
-        children = [subprocess.Popen(command, stdout=subprocess.PIPE, text=True)]
+        children = [subprocess.Popen(pin(0) + command, stdout=subprocess.PIPE, text=True)]
     else:
         address = f"localhost:{free_port()}"
-        children = [subprocess.Popen(command + ["--coordinator", address, "--process-id", str(i)],
+        children = [subprocess.Popen(pin(i) + command + ["--coordinator", address, "--process-id", str(i)],
                                      stdout=subprocess.PIPE, text=True) for i in range(CONFIGS[config]["processes"])]
     outputs = [c.communicate(timeout=3600)[0] for c in children]
     if any(c.returncode for c in children):
@@ -135,8 +139,13 @@ def main(n, out):
               f"{r['speedup']:.2f} | {r['converged']} of {r['points']} | "
               f"{'yes' if r['same_status'] else 'NO'}, {r['max_relative_difference']:.1e} | "
               f"{r['load_before'][0]:.2f}, {r['load_after'][0]:.2f} |" for r in rows]
-    lines.append(f"\nAim (issue 17): 2 processes at least 1.7x one. Measured: {rows[1]['speedup']:.2f}x (2 forced "
-                 f"host devices in one process: {rows[2]['speedup']:.2f}x).")
+    by = {r["config"]: r for r in rows}
+    lines.append(f"\nAim (issue 17): 2 processes at least 1.7x one. Measured: 2 processes, each pinned to a core, "
+                 f"{by['2 processes, pinned']['speedup']:.2f}x one (unpinned) process and "
+                 f"{by['2 processes, pinned']['points_per_s'] / by['1 process, pinned']['points_per_s']:.2f}x one "
+                 f"pinned process; 2 unpinned processes {by['2 processes']['speedup']:.2f}x (their XLA thread "
+                 f"pools contend for the 2 cores); 2 forced host devices in one process "
+                 f"{by['2 host devices']['speedup']:.2f}x.")
     harness.write("sweep", report, lines, out)
 
 
