@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Set up the environment, lint (ruff, configured in pyproject.toml), then run the whole test suite.
-# Without arguments each test file runs in its own pytest process (the files share compilations through the
-# run's persistent cache); with arguments, one pytest run of those arguments.
+# Without arguments each test file runs in its own pytest process, two at a time (JOBS=N to change it): much
+# of a file's time is tracing and compiling, which one process does largely on one core; the files share
+# their compilations through the run's persistent cache. Each file's output is printed when it ends. With
+# arguments, one pytest run of those arguments.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # one OpenBLAS thread unless set (README, "Threads"): JAX's CPU LU of the small Newton systems goes through it
@@ -10,18 +12,20 @@ bash scripts/setup.sh
 # a new, empty compilation cache shared by this run's test files (tests/conftest.py), removed afterwards
 MORPHJAX_CACHE="$(mktemp -d -t morphjax-test-cache.XXXXXX)"
 export MORPHJAX_CACHE
-trap 'rm -rf "$MORPHJAX_CACHE"' EXIT
+logs="$(mktemp -d -t morphjax-test-logs.XXXXXX)"
+trap 'rm -rf "$MORPHJAX_CACHE" "$logs"' EXIT
 .venv/bin/ruff check morphjax tests benchmarks
 if [ "$#" -gt 0 ]; then
   .venv/bin/python -m pytest "$@"
   exit
 fi
-failed=()
-for file in tests/test_*.py; do
-  .venv/bin/python -m pytest "$file" || failed+=("$file")
-done
-if [ "${#failed[@]}" -gt 0 ]; then
-  echo "test files with failures: ${failed[*]}"
+export logs
+printf '%s\n' tests/test_*.py | xargs -P "${JOBS:-2}" -I{} bash -c '
+  file="{}"; log="$logs/$(basename "$file").log"
+  if .venv/bin/python -m pytest "$file" > "$log" 2>&1; then : ; else echo "$file" >> "$logs/failed"; fi
+  cat "$log"' || true
+if [ -s "$logs/failed" ]; then
+  echo "test files with failures: $(sort "$logs/failed" | tr '\n' ' ')"
   exit 1
 fi
 echo "all test files passed"
