@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -153,27 +154,37 @@ np.save(sys.argv[2], out)
 """
 
 
+def _chunks_done(path):
+    """How many chunks a checkpoint holds (0 before the first is written); it is replaced atomically."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return len(archive.namelist()) - 1
+    except (FileNotFoundError, zipfile.BadZipFile):
+        return 0
+
+
 def test_sweep_killed_and_resumed_gives_identical_results(tmp_path):
-    """A sweep (150 chunks, a checkpoint after each) killed with SIGKILL at random moments, then resumed,
-    gives results identical to an uninterrupted run. With the checkpoint written in place (np.savez on the
-    target), a kill during a write leaves a truncated archive and the resumed run fails to read it."""
+    """A sweep (150 chunks, a checkpoint after each) killed with SIGKILL three times, each at a random moment
+    after a random number of finished chunks, then resumed, gives results identical to an uninterrupted run.
+    With the checkpoint written in place (np.savez on the target), a kill during a write leaves a truncated
+    archive and the resumed run fails to read it. The kills follow the checkpoint, not the clock, so a busy or
+    an idle machine moves them alike (timed from a reference run, all three once came after the end)."""
     script = tmp_path / "child.py"
     script.write_text(CHILD)
     checkpoint, out = tmp_path / "sweep.npz", tmp_path / "out.npy"
     rng = random.Random(15)
-    start = time.perf_counter()
     subprocess.run([sys.executable, script, tmp_path / "ref.npz", tmp_path / "ref.npy"], env=ENV, check=True,
                    timeout=300)
-    duration = time.perf_counter() - start
-    kills = 0
-    for _ in range(3):
+    for target in sorted(rng.sample(range(10, 130), 3)):
         child = subprocess.Popen([sys.executable, script, checkpoint, out], env=ENV)
-        time.sleep(rng.uniform(0.4, 0.9) * duration)
-        if child.poll() is None:
-            os.kill(child.pid, signal.SIGKILL)
-            kills += 1
-        child.wait(timeout=300)
-    assert kills >= 1
+        deadline = time.monotonic() + 300
+        while _chunks_done(checkpoint) < target and child.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 0.05))  # somewhere in the next chunk's evaluation or checkpoint write
+        assert child.poll() is None, f"the sweep ended before it was killed after {target} chunks"
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(timeout=60)
+    assert not out.exists()
     subprocess.run([sys.executable, script, checkpoint, out], env=ENV, check=True, timeout=300)
     np.testing.assert_array_equal(np.load(out), np.load(tmp_path / "ref.npy"))
 
