@@ -116,14 +116,14 @@ def undeformed_state(beam):
 
 
 def section_frame(tangent, up, twist=0.0):
-    """Element frame (columns e1, e2, e3): e1 = tangent, e3 = up made orthogonal to e1, e2 = e3 x e1, then
-    turned by the geometric `twist` (rad, nose up) about e1. (`up` parallel to the tangent is refused by
-    `case.load_case`.)"""
-    e1 = tangent / jnp.linalg.norm(tangent)
-    e3 = up - jnp.dot(up, e1) * e1
-    e3 = e3 / jnp.linalg.norm(e3)
-    frame = jnp.stack([e1, jnp.cross(e3, e1), e3], axis=1)
-    return exp_so3(twist * e1) @ frame
+    """Element frames (..., 3, 3), columns e1, e2, e3: e1 = tangent, e3 = up made orthogonal to e1,
+    e2 = e3 x e1, then turned by the geometric `twist` (rad, nose up) about e1. tangent, up: (..., 3). (`up`
+    parallel to the tangent is refused by `case.load_case`.)"""
+    e1 = tangent / jnp.linalg.norm(tangent, axis=-1, keepdims=True)
+    e3 = up - jnp.sum(up * e1, axis=-1, keepdims=True) * e1
+    e3 = e3 / jnp.linalg.norm(e3, axis=-1, keepdims=True)
+    frame = jnp.stack([e1, jnp.cross(e3, e1), e3], axis=-1)
+    return exp_so3(jnp.asarray(twist)[..., None] * e1) @ frame
 
 
 class Mesh(NamedTuple):
@@ -142,20 +142,35 @@ class Mesh(NamedTuple):
 def mesh_chain(polylines, elements_per_piece):
     """Mesh a chain of polylines (each (k, 3), consecutive ones sharing their end points) into elements.
 
-    elements_per_piece[s]: elements in each straight piece of polyline s.
+    elements_per_piece[s]: elements in each straight piece of polyline s. Vectorised over all pieces (the
+    index arrays are static), so the traced program does not grow with the number of segments or elements.
     """
-    nodes, elements, segment, fraction = [polylines[0][0]], [], [], []
+    first, starts, piece_segment, element_piece, t0, t1 = [], [], [], [], [], []
+    offset = 0  # index of the polyline's first point among all points
     for s, (pts, n_per) in enumerate(zip(polylines, elements_per_piece)):
-        piece = jnp.linalg.norm(jnp.diff(pts, axis=0), axis=1)
-        arc = jnp.concatenate([jnp.zeros(1), jnp.cumsum(piece)])
-        for p in range(len(piece)):
-            for k in range(n_per):
-                t0, t1 = k / n_per, (k + 1) / n_per
-                nodes.append(pts[p] + t1 * (pts[p + 1] - pts[p]))
-                elements.append((len(nodes) - 2, len(nodes) - 1))
-                segment.append(s)
-                fraction.append(jnp.stack([arc[p] + t0 * piece[p], arc[p] + t1 * piece[p]]) / arc[-1])
-    return Mesh(jnp.stack(nodes), np.array(elements), np.array(segment), jnp.stack(fraction))
+        first.append(len(piece_segment))
+        for p in range(len(pts) - 1):
+            element_piece += [len(piece_segment)] * n_per
+            t0 += [k / n_per for k in range(n_per)]
+            t1 += [(k + 1) / n_per for k in range(n_per)]
+            starts.append(offset + p)
+            piece_segment.append(s)
+        offset += len(pts)
+    starts = np.array(starts)
+    points = jnp.concatenate([jnp.asarray(pts, dtype=float) for pts in polylines])
+    a, b = points[starts], points[starts + 1]  # (n_pieces, 3) the pieces' ends
+    piece = jnp.linalg.norm(b - a, axis=1)
+    before = jnp.cumsum(piece) - piece  # arc length before each piece, counted from the first segment's root
+    first, piece_segment = np.array(first), np.array(piece_segment)
+    last = np.append(first[1:], len(piece_segment)) - 1
+    arc0 = before - before[first[piece_segment]]  # arc length before each piece within its segment
+    length = before[last] + piece[last] - before[first]  # (n_seg,) arc length of each segment
+    q, t0, t1 = np.array(element_piece), np.array(t0), np.array(t1)
+    nodes = jnp.concatenate([points[:1], a[q] + t1[:, None] * (b[q] - a[q])])
+    fraction = (arc0[q][:, None] + np.stack([t0, t1], 1) * piece[q][:, None]) / length[piece_segment[q]][:, None]
+    n_el = len(q)
+    elements = np.stack([np.arange(n_el), np.arange(1, n_el + 1)], 1)
+    return Mesh(nodes, elements, piece_segment[q], fraction)
 
 
 class Sections(NamedTuple):
@@ -193,20 +208,25 @@ class Model:
     mechanisms: Mechanisms
 
 
-def _along(value, t):
-    """Linear [root, tip] distribution (or a constant) at arc-length fractions t."""
+def _ends(value):
+    """A [root, tip] distribution (or a constant) as its two end values (2,)."""
     v = jnp.asarray(value, dtype=float)
-    return v + 0.0 * t if v.ndim == 0 else v[0] + (v[1] - v[0]) * t
+    return jnp.broadcast_to(v, (2,))
 
 
-def _section_stiffness(seg, t):
-    """(len(t), 6, 6) section stiffness of a segment at arc-length fractions t."""
+def _along(ends, t):
+    """Linear distributions with end values `ends` (n, 2) at arc-length fractions t (n, 2) of their segments."""
+    return ends[:, :1] + (ends[:, 1:] - ends[:, :1]) * t
+
+
+def _section_stiffness(seg):
+    """(2, 6, 6) section stiffness of a segment at its root and tip (linear in between)."""
     if seg.C is not None:
-        return jnp.broadcast_to(jnp.asarray(seg.C, dtype=float), (len(t), 6, 6))
+        return jnp.broadcast_to(jnp.asarray(seg.C, dtype=float), (2, 6, 6))
     if seg.missing_stiffness():  # a rigid case: the structure is never solved, any SPD matrix will do
-        return jnp.broadcast_to(jnp.eye(6), (len(t), 6, 6))
+        return jnp.broadcast_to(jnp.eye(6), (2, 6, 6))
     names = ("EA", "GA_chord", "GA_normal", "GJ", "EI_flap", "EI_edge")
-    values = jnp.stack([_along(getattr(seg, n), t) for n in names], -1)
+    values = jnp.stack([_ends(getattr(seg, n)) for n in names], -1)
     return jnp.einsum("ti,ij->tij", values, jnp.eye(6))
 
 
@@ -222,7 +242,7 @@ def node_index(index, n_nodes, key):
 def build_model(case):
     """Mesh the segment chain of a validated `Case` and gather its arrays into a `Model`.
 
-    Traceable: the case's numbers may be JAX tracers (`morphjax.inputs.with_values`); what they are is never
+    Traceable: the case's numbers may be JAX tracers (`morphjax.problem.with_values`); what they are is never
     branched on, so the topology depends only on element counts, node indices and mechanism targets."""
     from morphjax.case import CaseError, segment_points
 
@@ -238,19 +258,22 @@ def build_model(case):
     mesh, hinges = _split_hinges(case, mesh)
     n_nodes = len(mesh.nodes)
 
-    T0, C, chord0, axis = [], [], [], []
-    for e, (a, b) in enumerate(mesh.elements):
-        seg = case.segment[mesh.segment[e]]
-        t = mesh.fraction[e]
-        twist = jnp.radians(_along(seg.twist, t))
-        tangent = mesh.nodes[b] - mesh.nodes[a]
-        T0.append(section_frame(tangent, jnp.asarray(seg.up, dtype=float), jnp.mean(twist)))
-        C.append(_section_stiffness(seg, t))
-        e1 = tangent / jnp.linalg.norm(tangent)
-        chord0.append(_along(seg.chord, t)[:, None] * jnp.stack([exp_so3(tw * e1)[:, 0] for tw in twist]))
-        axis.append(_along(seg.axis, t))
-    T0, chord0 = jnp.stack(T0), jnp.stack(chord0)
-    l0 = jnp.linalg.norm(mesh.nodes[mesh.elements[:, 1]] - mesh.nodes[mesh.elements[:, 0]], axis=1)
+    # per element, from its segment's root and tip values (linear along the segment's arc length)
+    t, of = mesh.fraction, mesh.segment  # of[e]: the segment of element e
+
+    def ends(name):
+        return jnp.stack([_ends(getattr(s, name)) for s in case.segment])[of]
+
+    twist = jnp.radians(_along(ends("twist"), t))  # (n_el, 2)
+    tangent = mesh.nodes[mesh.elements[:, 1]] - mesh.nodes[mesh.elements[:, 0]]
+    up = jnp.stack([jnp.asarray(s.up, dtype=float) for s in case.segment])[of]
+    T0 = section_frame(tangent, up, jnp.mean(twist, axis=1))
+    stiffness = jnp.stack([_section_stiffness(s) for s in case.segment])[of]  # (n_el, 2, 6, 6) root, tip
+    C = stiffness[:, :1] + (stiffness[:, 1:] - stiffness[:, :1]) * t[:, :, None, None]
+    e1 = tangent / jnp.linalg.norm(tangent, axis=1, keepdims=True)
+    chord0 = _along(ends("chord"), t)[:, :, None] * exp_so3(twist[:, :, None] * e1[:, None, :])[..., 0]
+    axis = _along(ends("axis"), t)
+    l0 = jnp.linalg.norm(tangent, axis=1)
 
     loads = Loads.zeros(n_nodes)
     for i, load in enumerate(case.load):
@@ -268,9 +291,9 @@ def build_model(case):
     ending = {int(b): e for e, (a, b) in enumerate(mesh.elements)}
     fold_axis = jnp.stack([chord0[ending[m], 1] / jnp.linalg.norm(chord0[ending[m], 1]) for m, _ in hinges]
                           ) if hinges else jnp.zeros((0, 3))
-    beam = Beam(mesh.nodes, T0, l0, jnp.stack(C), mech.shear_map.T @ mech.shear, mech.twist_map.T @ mech.twist,
+    beam = Beam(mesh.nodes, T0, l0, C, mech.shear_map.T @ mech.shear, mech.twist_map.T @ mech.twist,
                 fold_axis, jnp.radians(jnp.asarray([f.angle for f in case.fold], dtype=float)))
-    return Model(topology, beam, Sections(chord0, jnp.stack(axis)), loads, mesh, mech)
+    return Model(topology, beam, Sections(chord0, axis), loads, mesh, mech)
 
 
 def _split_hinges(case, mesh):

@@ -286,15 +286,18 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
     carries no derivative (the inputs are `stop_gradient`ed; `implicit.root` differentiates the converged
     state). Raises RuntimeError without float64 (`require_float64`)."""
     require_float64()
+    # jitted, so that the shapes of its factors, the sign at state0 and the loop's iteration trace it once
+    residual = jax.jit(residual)
+    zero = jnp.asarray(0.0)  # a load level typed like the loop's
     step = partial(_iteration, residual, update, options)
     args = jax.lax.stop_gradient((state0, params, length))
     kind = linear_kind(options)
-    template = jax.eval_shape(lambda s, p: linear.factor(residual(s, p, 0.0)[1], kind)[0], *args[:2])
+    template = jax.eval_shape(lambda s, p: linear.factor(residual(s, p, zero)[1], kind)[0], *args[:2])
     run = custom_vmap(partial(_loop, step, options, template))
     run.def_vmap(partial(_queue, step, options, template))
     if start is not None:
         if sign is None:
-            sign = linear.factor(residual(args[0], args[1], 0.0)[1], kind)[1]
+            sign = linear.factor(residual(args[0], args[1], zero)[1], kind)[1]
         args += (jax.lax.stop_gradient(start), jnp.asarray(sign, float))
     out = run(*args)
     return out if factors else out[:2]

@@ -103,6 +103,23 @@ def test_energy_measures_add_up(study):
     assert np.allclose(added, 0.5 * skin * np.diff(psi**2), rtol=1e-6, atol=1e-6 * skin)
 
 
+def test_actuation_equals_actuation_energy(study):
+    """The study's work and energy of the transition from point 1 to point 2 (taken from the design family's
+    outputs along the path) equal `api.actuation_energy` between the two cases (its own cold solves at the
+    Gauss levels), for every mechanism, and for the shear with the skin restraint."""
+    results = study[1]
+    act, schedule = results["actuation"], results["cases"]["morphing"]["angles"]
+    skin = act["shear_with_skin"]["skin_stiffness"]
+    path = actuation_energy(atr42.case(1, schedule[1], quick=True), start=atr42.case(0, schedule[0], quick=True))
+    with_skin = actuation_energy(atr42.case(1, schedule[1], quick=True, skin_stiffness=skin),
+                                 start=atr42.case(0, schedule[0], quick=True, skin_stiffness=skin))
+    scale = max(abs(act[name]["energy"][1]) for name in ("fold", "shear", "twist"))  # J
+    for name, ours in (("fold", path["fold"]), ("shear", path["shear"]), ("twist", path["twist"]),
+                       ("shear_with_skin", with_skin["shear"])):
+        for m in ("work", "energy"):
+            assert act[name][m][1] == pytest.approx(ours[0][m], rel=1e-7, abs=1e-9 * scale), (name, m)
+
+
 def test_work_equals_potential_energy_change_on_a_conservative_path():
     """Without aerodynamics and with a dead tip force the path is conservative: the actuators' work from the
     straight to the folded, sheared, twisted winglet equals the change of the total potential energy

@@ -30,21 +30,26 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from morphjax import api, design
+from morphjax import design
 from morphjax.case import load_case
 from morphjax.io import write_json
 from morphjax.model import build_model
+from morphjax.morphing import gauss_levels, path_integrals
 from morphjax.sensitivity import case_function
+from morphjax.solver import ConvergenceError
 from morphjax.studies import atr42
 from morphjax.studies.winglet_outputs import loads, point_values, wing_shape
 
 __all__ = [
-    "Checkpoint", "FEASIBLE", "FLIGHT", "MAXITER", "REPORT", "STRAIGHT", "TOL", "VARIABLES", "actuation", "decisions",
-    "discussion", "mission_table", "original_wing", "run", "shape_points", "transition_labels", "wing_table",
+    "Checkpoint", "FEASIBLE", "FLIGHT", "MAXITER", "REPORT", "SKIN", "STRAIGHT", "TOL", "VARIABLES", "actuation",
+    "decisions", "discussion", "mission_table", "original_wing", "run", "shape_points", "transition_labels",
+    "wing_table",
 ]
 
 VARIABLES = tuple(design.Variable(f"{kind}.0.angle", *atr42.BOUNDS[kind]) for kind in ("fold", "shear", "twist"))
 FLIGHT = ("flight.speed", "flight.density", "flight.mach", "flight.weight", "flight.load_factor")
+SKIN = "shear.0.skin_stiffness"  # a parameter of the winglet's design family, so that the shear's skin
+# restraint (decision 6) needs no compilation of its own
 REPORT = ("aero.induced_drag", "aero.viscous_drag", "aero.CL", "alpha", "nodes.position", "nodes.rotation",
           "morphing.fold.0.moment", "morphing.shear.0.moment", "morphing.twist.0.moment", "morphing.fold.0.reaction")
 STRAIGHT = (0.0, 0.0, 0.0)
@@ -84,7 +89,7 @@ def _analyses(points, quick, angles, objective_weights, rbm_allow):
 
 def _problem(points, quick, weights, rbm_allow):
     return design.DesignProblem(VARIABLES, _analyses(points, quick, STRAIGHT, weights, rbm_allow), "aero.drag",
-                                parameters=FLIGHT, report=REPORT)
+                                parameters=FLIGHT + (SKIN,), report=REPORT)
 
 
 def _summary(res):
@@ -143,29 +148,48 @@ def _first_cruise(quick):
     return atr42.QUICK_POINTS.index(atr42.FIRST_CRUISE) if quick else atr42.FIRST_CRUISE
 
 
-def _transitions(points, quick, schedule, skin):
-    """(start case, end case) of every transition: take-off (straight -> point 1 at point 1's condition),
-    k-1 -> k, and landing (point n -> straight at point n's condition)."""
-    def at(k, angles):
-        return atr42.case(k, angles, quick=quick, skin_stiffness=skin)
-
-    pairs = [(at(points[0], STRAIGHT), at(points[0], schedule[0]))]
-    pairs += [(at(points[i - 1], schedule[i - 1]), at(points[i], schedule[i])) for i in range(1, len(points))]
-    return pairs + [(at(points[-1], schedule[-1]), at(points[-1], STRAIGHT))]
+def _transitions(schedule):
+    """(start angles, start point, end angles, end point) of every transition: take-off (straight -> point 1's
+    angles at point 1's condition), k-1 -> k, and landing (the last point's angles -> straight there)."""
+    n = len(schedule)
+    return ([(STRAIGHT, 0, schedule[0], 0)] + [(schedule[k - 1], k - 1, schedule[k], k) for k in range(1, n)]
+            + [(schedule[-1], n - 1, STRAIGHT, n - 1)])
 
 
-def actuation(points, quick, schedule, skin=0.0, kinds=("fold", "shear", "twist")):
-    """Work, max(work, 0) and non-regenerative energy (J) per transition and their totals, per mechanism."""
-    per = {kind: {"work": [], "clipped": [], "energy": []} for kind in kinds}
-    for start, end in _transitions(points, quick, schedule, skin):
-        path = api.actuation_energy(end, start=start)
-        for kind in kinds:
-            w, e = path[kind][0]["work"], path[kind][0]["energy"]
-            per[kind]["work"].append(w)
-            per[kind]["clipped"].append(max(w, 0.0))
-            per[kind]["energy"].append(e)
+def actuation(points, quick, schedule, rbm_allow, skins):
+    """Work, max(work, 0) and non-regenerative energy (J) per transition and their totals (paper eqs. 22, 28,
+    32) of each mechanism, and of the shear with each skin stiffness of `skins` {name: N m / rad}: on every
+    transition the three angles and the 1 g flight condition (speed, density, Mach, weight) change linearly
+    and together. The actuation moments at the Gauss levels come from the design family's outputs (a solve
+    at each level, warm-started from the level before, the skins' restraint a parameter of the family): the
+    same equilibria and moments as `api.actuation_energy`, without a compilation of their own."""
+    problem = _problem(points, quick, np.zeros(len(points)), rbm_allow)
+    levels = gauss_levels(load_case(problem.analyses[0].case).solver.energy_points)
+    skin = problem.parameters.index(SKIN)
+    stiffness = [0.0, *skins.values()]
+    names = ["fold", "shear", "twist", *skins]
+    per = {name: {"work": [], "clipped": [], "energy": []} for name in names}
+    for a0, k0, a1, k1 in _transitions(schedule):
+        a0, a1, p0, p1 = np.asarray(a0), np.asarray(a1), problem.P[2 * k0], problem.P[2 * k1]
+        moments = []
+        for level in levels[0]:
+            p = np.repeat((p0 + level * (p1 - p0))[None], len(stiffness), axis=0)
+            p[:, skin] = stiffness
+            rows = problem.outputs(a0 + level * (a1 - a0), P=p)
+            if not all(r["converged"] for r in rows):
+                raise ConvergenceError(f"a solve on the morphing transition to point {k1 + 1} did not converge")
+            moments.append([rows[0][f"morphing.{kind}.0.moment"] for kind in ("fold", "shear", "twist")]
+                           + [r["morphing.shear.0.moment"] for r in rows[1:]])
+        change = np.radians(np.concatenate([a1 - a0, np.repeat(a1[1] - a0[1], len(skins))]))
+        work, energy = path_integrals(levels, np.array(moments), change)
+        for name, w, e in zip(names, work, energy):
+            per[name]["work"].append(float(w))
+            per[name]["clipped"].append(max(float(w), 0.0))
+            per[name]["energy"].append(float(e))
     for v in per.values():
         v |= {f"total_{m}": float(sum(v[m])) for m in ("work", "clipped", "energy")}
+    for name, k in skins.items():
+        per[name]["skin_stiffness"] = k
     return per
 
 
@@ -234,13 +258,8 @@ def run(directory="winglet", quick=False, resume=False, progress=True):
     evaluation = step("evaluation", evaluate)
 
     def energies():
-        k_skin, k_paper = atr42.skin_stiffness(), atr42.skin_stiffness(paper=True)
-        result = actuation(points, quick, schedule)
-        result["shear_with_skin"] = actuation(points, quick, schedule, k_skin, ("shear",))["shear"] | {
-            "skin_stiffness": k_skin}
-        result["shear_with_skin_paper"] = actuation(points, quick, schedule, k_paper, ("shear",))["shear"] | {
-            "skin_stiffness": k_paper}
-        return {"actuation": result}
+        skins = {"shear_with_skin": atr42.skin_stiffness(), "shear_with_skin_paper": atr42.skin_stiffness(paper=True)}
+        return {"actuation": actuation(points, quick, schedule, rbm_allow, skins)}
     energy = step("actuation energy", energies)
 
     def mirrored():  # the fixed "flight" winglet with the opposite fold: how much the fold's sign matters
