@@ -24,9 +24,10 @@ ROOT = Path(__file__).parent.parent
 
 
 def timed_study(quick):
-    """Wall time (s) of `morphjax winglet` in a fresh process without a compilation cache, and its load."""
+    """Wall time (s) of `morphjax winglet` in a fresh process without a compilation cache (a user's first run),
+    and its load."""
     with tempfile.TemporaryDirectory() as tmp:
-        env = {k: v for k, v in os.environ.items() if k != "MORPHJAX_CACHE"}
+        env = {**os.environ, "MORPHJAX_CACHE": "off"}
         cmd = [sys.executable, "-m", "morphjax.cli", "winglet", "-o", os.path.join(tmp, "out")]
         cmd += ["--quick"] if quick else []
         with harness.Load() as load:
