@@ -1,7 +1,8 @@
 """Sweep benchmark (issue 17): 256 flight points of the HALE wing (16 elements, speed 15-30 m/s and alpha 1-3
-deg at random), `morphjax.sweep` in chunks of 32 points with 1 process, with 2 processes (`jax.distributed` on
-localhost, one device each), each of these also pinned to one core per process (`taskset -c i`), and with 2
-forced host devices in one process (`sweep.host_devices(2)`); beside
+deg at random), `morphjax.sweep` in chunks of 32 points with 1 process (also pinned to one core, `taskset`),
+with 2 processes (`jax.distributed` on localhost, one device each; as a user starts them, so `initialize`
+gives each its share of the cores, and with `pin=False`), and with 2 forced host devices in one process
+(`sweep.host_devices(2)`); beside
 them a Python loop of single solves of the same points, in the 1-process run. Every configuration runs in
 fresh processes and sweeps twice: the first sweep compiles, the second is the run time (compile time = first -
 second). Points per second, the per-point cost against the loop's, the outputs of all against each
@@ -30,7 +31,7 @@ INPUTS = ["flight.speed", "flight.alpha"]
 OUTPUTS = ["aero.CL", "aero.CD", "root.bending_moment", "tip.displacement.2"]
 CONFIGS = {"1 process": dict(processes=1, devices=1), "1 process, pinned": dict(processes=1, devices=1, pinned=True),
            "2 processes": dict(processes=2, devices=1),
-           "2 processes, pinned": dict(processes=2, devices=1, pinned=True),
+           "2 processes, pin=False": dict(processes=2, devices=1, unpinned=True),
            "2 host devices": dict(processes=1, devices=2)}
 
 
@@ -46,7 +47,8 @@ def worker(config, n, save, coordinator=None, process_id=0):
     if CONFIGS[config]["devices"] > 1:
         host_devices(CONFIGS[config]["devices"])
     if CONFIGS[config]["processes"] > 1:
-        initialize(coordinator, CONFIGS[config]["processes"], process_id, timeout=300)
+        initialize(coordinator, CONFIGS[config]["processes"], process_id, timeout=300,
+                   pin=not CONFIGS[config].get("unpinned"))
     import jax
 
     import morphjax  # noqa: F401  (float64)
@@ -140,11 +142,11 @@ def main(n, out):
               f"{'yes' if r['same_status'] else 'NO'}, {r['max_relative_difference']:.1e} | "
               f"{r['load_before'][0]:.2f}, {r['load_after'][0]:.2f} |" for r in rows]
     by = {r["config"]: r for r in rows}
-    lines.append(f"\nAim (issue 17): 2 processes at least 1.7x one. Measured: 2 processes, each pinned to a core, "
-                 f"{by['2 processes, pinned']['speedup']:.2f}x one (unpinned) process and "
-                 f"{by['2 processes, pinned']['points_per_s'] / by['1 process, pinned']['points_per_s']:.2f}x one "
-                 f"pinned process; 2 unpinned processes {by['2 processes']['speedup']:.2f}x (their XLA thread "
-                 f"pools contend for the 2 cores); 2 forced host devices in one process "
+    lines.append(f"\nAim (issue 17): 2 processes at least 1.7x one. Measured: 2 processes (each kept to its core by "
+                 f"`initialize`) {by['2 processes']['speedup']:.2f}x one process and "
+                 f"{by['2 processes']['points_per_s'] / by['1 process, pinned']['points_per_s']:.2f}x one "
+                 f"process pinned to one core; with pin=False {by['2 processes, pin=False']['speedup']:.2f}x (their "
+                 f"XLA thread pools contend for the 2 cores); 2 forced host devices in one process "
                  f"{by['2 host devices']['speedup']:.2f}x.")
     harness.write("sweep", report, lines, out)
 

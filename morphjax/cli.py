@@ -191,7 +191,7 @@ def sweep_command(args):
             _output_path(args.checkpoint, "--checkpoint")
         varies = [grid.parse_vary(v) for v in args.vary]
         if args.coordinator is not None:
-            initialize(*distributed, timeout=args.timeout)  # before anything starts JAX's backend
+            initialize(*distributed, timeout=args.timeout, pin=not args.no_pin)  # before JAX's backend starts
         case = check_case(args.case)
         header, rows = grid.run(case, varies, args.outputs, checkpoint=args.checkpoint if lead else None,
                                 ordered=args.ordered, chunk_size=args.chunk, progress=lead)
@@ -250,6 +250,9 @@ def main(argv=None):
     p.add_argument("--timeout", type=float, default=300.0, metavar="S",
                    help="seconds to wait for every process to connect, and for a silent one before it is "
                         "declared dead (default 300)")
+    p.add_argument("--no-pin", action="store_true",
+                   help="with a localhost coordinator, leave the processes unpinned (default: each process keeps "
+                        "its share of the cores, so that their thread pools do not contend)")
     p.set_defaults(func=sweep_command)
     p = sub.add_parser("check", help="check a TOML case file without solving it (exit 0 valid, 2 invalid)")
     p.add_argument("case", help="case file (TOML)")

@@ -48,8 +48,8 @@ from jax.sharding import Mesh, PartitionSpec
 from morphjax.case import CaseError
 from morphjax.io import write_npz
 
-__all__ = ["ProcessLost", "host_devices", "host_threads", "initialize", "ordered_points", "requested_host_devices",
-           "sharded", "sweep"]
+__all__ = ["ProcessLost", "host_devices", "host_threads", "initialize", "local_cores", "ordered_points",
+           "requested_host_devices", "sharded", "sweep"]
 
 AXIS = "points"
 
@@ -85,19 +85,26 @@ def host_devices(n):
         os.environ.setdefault("NPROC", str(host_threads(n)))
 
 
-def initialize(coordinator, num_processes, process_id, timeout=300):
+def initialize(coordinator, num_processes, process_id, timeout=300, pin=True):
     """Join a sweep of `num_processes` processes (`jax.distributed.initialize`; process 0 runs the coordinator
     service on `coordinator`, "HOST:PORT", which every process must reach). Call it before anything starts
     JAX's backend. timeout (s): how long to wait for all processes to connect, how long a silent process (no
     heartbeat) is given before it is declared dead (which ends the others), and how long the exit waits for
-    the others. Raises CaseError for a malformed address or id, ProcessLost when the processes do not all
-    connect in time (jaxlib 0.10 mostly aborts the process itself then: "the JAX distributed service
-    detected fatal errors", status 134)."""
+    the others. pin: keep this process to its share of the cores (`local_cores`) where all the processes run
+    on this machine; several unpinned processes' XLA:CPU thread pools contend for the same cores
+    (benchmarks/results/sweep.md: 2 processes on 2 cores 0.37x one process unpinned, 2.9x pinned). Raises
+    CaseError for a malformed address or id, ProcessLost when the processes do not all connect in time
+    (jaxlib 0.10 mostly aborts the process itself then: "the JAX distributed service detected fatal errors",
+    status 134)."""
     host, sep, port = str(coordinator).rpartition(":")
     if not sep or not host or not port.isdigit():
         raise CaseError(f"coordinator {coordinator!r}: write HOST:PORT")
     if num_processes < 1 or not 0 <= process_id < num_processes:
         raise CaseError(f"process id {process_id} of {num_processes} processes: give 0 <= id < processes")
+    if pin and hasattr(os, "sched_setaffinity"):  # Linux
+        cores = local_cores(host, num_processes, process_id, sorted(os.sched_getaffinity(0)), os.cpu_count())
+        if cores:
+            os.sched_setaffinity(0, cores)  # before the backend starts its threads, which inherit it
     try:
         jax.distributed.initialize(coordinator, num_processes, process_id, cluster_detection_method="deactivate",
                                    initialization_timeout=int(timeout), heartbeat_timeout_seconds=int(timeout),
@@ -105,6 +112,19 @@ def initialize(coordinator, num_processes, process_id, timeout=300):
     except jax.errors.JaxRuntimeError as exc:
         raise ProcessLost(f"process {process_id} of {num_processes}: not all processes connected to the "
                           f"coordinator {coordinator} within {timeout:g} s ({str(exc).splitlines()[0]})") from None
+
+
+def local_cores(host, num_processes, process_id, available, cpu_count):
+    """The cores a process of a sweep keeps (`initialize`): where the coordinator's host is a loopback
+    address (every process is then on this machine) and nobody has restricted the process already (its
+    `available` cores are all `cpu_count`), process i of n gets the i-th of n equal contiguous shares of
+    them; None otherwise (other machines, a launcher's binding such as `srun --cpu-bind`, or fewer cores
+    than processes)."""
+    loopback = host in ("localhost", "::1", "[::1]") or host.startswith("127.")
+    share = len(available) // num_processes
+    if num_processes < 2 or not loopback or len(available) < cpu_count or share < 1:
+        return None
+    return available[process_id * share:(process_id + 1) * share]
 
 
 def _intra_op_threads():

@@ -1,6 +1,7 @@
 """Issue 17: `morphjax sweep CASE --vary PATH=... --outputs ... -o FILE.csv`, one row per grid point."""
 
 import csv
+import json
 import os
 import socket
 import subprocess
@@ -187,3 +188,42 @@ def test_import_leaves_the_environment_and_host_devices_opts_in():
     done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "refused: jax_num_cpu_devices config should be updated before backends are initialized" in done.stdout
+
+
+PINNED = """
+import json, os, sys
+from morphjax.sweep import initialize
+initialize(sys.argv[1], 2, int(sys.argv[2]), timeout=120, pin=sys.argv[3] == "pin")
+import jax
+assert len(jax.devices()) == 2
+print(json.dumps(sorted(os.sched_getaffinity(0))))
+"""
+
+
+def test_processes_on_one_machine_keep_their_share_of_the_cores():
+    """`initialize` pins each process of a sweep whose coordinator is on this machine to its share of the
+    cores (unpinned, 2 processes on 2 cores ran at 0.37x one process; pinned 2.9x); other machines' and
+    already bound processes are left alone. Two real processes: disjoint shares that cover the cores, and
+    with pin=False both keep all of them."""
+    from morphjax.sweep import local_cores
+
+    assert local_cores("localhost", 2, 1, [0, 1, 2, 3], 4) == [2, 3]
+    assert local_cores("127.0.0.1", 3, 2, list(range(7)), 7) == [4, 5]
+    assert local_cores("node07", 2, 0, [0, 1], 2) is None  # processes on other machines: the launcher binds
+    assert local_cores("localhost", 2, 0, [1], 2) is None  # already bound (taskset, srun --cpu-bind)
+    assert local_cores("localhost", 4, 0, [0, 1], 2) is None  # fewer cores than processes
+    assert local_cores("localhost", 1, 0, [0, 1], 2) is None
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) < 2 or len(cores) < os.cpu_count():
+        pytest.skip("needs two cores, unbound")
+    for mode in ("pin", "no-pin"):
+        port = free_port()
+        children = [subprocess.Popen([sys.executable, "-c", PINNED, f"localhost:{port}", str(i), mode], env=ENV,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
+        outs = [c.communicate(timeout=300) for c in children]
+        assert all(c.returncode == 0 for c in children), [err for _, err in outs]
+        shares = [json.loads(out.strip().splitlines()[-1]) for out, _ in outs]
+        if mode == "pin":
+            assert not set(shares[0]) & set(shares[1]) and sorted(shares[0] + shares[1]) == cores, shares
+        else:
+            assert shares == [cores, cores]
