@@ -10,10 +10,8 @@ import sys
 import textwrap
 from pathlib import Path
 
-import jax
 import pytest
 
-from morphjax.api import solve_case
 from morphjax.case import to_toml
 from morphjax.studies import beams
 
@@ -62,14 +60,23 @@ def test_import_leaves_the_environment_and_matplotlib_alone():
 
 def test_a_solve_without_float64_names_the_setting():
     """With jax_enable_x64 turned off after import, a solve stops before solving with a message naming the
-    setting; turned back on, the same case solves."""
-    jax.config.update("jax_enable_x64", False)
-    try:
-        with pytest.raises(RuntimeError, match="jax_enable_x64"):
-            solve_case(SMALL)
-    finally:
+    setting; turned back on, the same case solves. In a process of its own: run in the test process, the
+    switch left something of float32 behind (a later sweep of test_grid.py in the same process started from
+    it and converged 1e-9 away from a fresh process's answer, beyond that test's 1e-12)."""
+    out = run("""
+        import jax, json, sys
+        from morphjax.api import solve_case
+        case = json.loads(sys.argv[1])
+        jax.config.update("jax_enable_x64", False)
+        try:
+            solve_case(case)
+        except RuntimeError as exc:
+            print("refused:", exc)
         jax.config.update("jax_enable_x64", True)
-    assert solve_case(SMALL)["converged"]
+        print("converged:", solve_case(case)["converged"])
+    """, json.dumps(SMALL))
+    assert "refused: " in out and "jax_enable_x64" in out.split("refused: ")[1].splitlines()[0]
+    assert "converged: True" in out
 
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="one core: OpenBLAS has one thread anyway")
