@@ -215,7 +215,9 @@ def _ends(value):
 
 
 def _along(ends, t):
-    """Linear distributions with end values `ends` (n, 2) at arc-length fractions t (n, 2) of their segments."""
+    """Linear distributions with end values `ends` (n, 2, ...) at arc-length fractions t (n, 2) of their
+    segments: (n, 2, ...)."""
+    t = t.reshape(t.shape + (1,) * (ends.ndim - 2))
     return ends[:, :1] + (ends[:, 1:] - ends[:, :1]) * t
 
 
@@ -268,8 +270,7 @@ def build_model(case):
     tangent = mesh.nodes[mesh.elements[:, 1]] - mesh.nodes[mesh.elements[:, 0]]
     up = jnp.stack([jnp.asarray(s.up, dtype=float) for s in case.segment])[of]
     T0 = section_frame(tangent, up, jnp.mean(twist, axis=1))
-    stiffness = jnp.stack([_section_stiffness(s) for s in case.segment])[of]  # (n_el, 2, 6, 6) root, tip
-    C = stiffness[:, :1] + (stiffness[:, 1:] - stiffness[:, :1]) * t[:, :, None, None]
+    C = _along(jnp.stack([_section_stiffness(s) for s in case.segment])[of], t)  # (n_el, 2, 6, 6)
     e1 = tangent / jnp.linalg.norm(tangent, axis=1, keepdims=True)
     chord0 = _along(ends("chord"), t)[:, :, None] * exp_so3(twist[:, :, None] * e1[:, None, :])[..., 0]
     axis = _along(ends("axis"), t)
