@@ -57,7 +57,7 @@ def programs():
     run["solve_case"] = lambda: solve_case(case)
     rows["solve_case"] = {"code": "morphjax `solve_case`", "case": "untrimmed, alpha 2 deg", "EA_N": 1e9}
     run["compiled solve"], compile_s, solution = cases.compiled_solve(case)
-    rows["compiled solve"] = {"code": "morphjax `solve_aeroelastic`, compiled", "case": "untrimmed, alpha 2 deg",
+    rows["compiled solve"] = {"code": "morphjax `equilibrium.solve`, compiled", "case": "untrimmed, alpha 2 deg",
                               "EA_N": 1e9, "compile_s": compile_s, **cases.status_row(solution.status)}
     return run, setup, rows
 

@@ -1,5 +1,5 @@
 """Beam benchmark (issue 2): cantilever under a dead tip load at P L^2/EI = 10, 40 and 200 elements
-(`morphjax.studies.beams`, its [solver] table dropped: the defaults). The compiled `solve_structure`, timed in
+(`morphjax.studies.beams`, its [solver] table dropped: the defaults). The compiled `equilibrium.solve`, timed in
 alternating rounds (`harness`): compile time apart from run time, Newton iterations and continuation steps.
 Target (issue 2): the 40-element solve under 10 ms. Writes benchmarks/results/beam.json and beam.md.
 Run: .venv/bin/python benchmarks/bench_beam.py [--quick] [--out DIR]
@@ -8,10 +8,10 @@ Run: .venv/bin/python benchmarks/bench_beam.py [--quick] [--out DIR]
 import jax
 
 import harness
+from morphjax import equilibrium
 from morphjax.case import load_case
-from morphjax.equilibrium import solve_structure
 from morphjax.model import build_model
-from morphjax.problem import solver_options
+from morphjax.problem import equilibrium_problem, solver_options
 from morphjax.studies import beams
 
 ELEMENTS = (40, 200)
@@ -23,9 +23,9 @@ def program(elements):
     source = beams.tip_load_case(10.0, elements=elements)
     source.pop("solver")
     case = load_case(source)
-    model = build_model(case)
-    run, compile_s = harness.aot(solve_structure, model.topology, model.beam, model.loads, solver_options(case))
-    return (lambda: run(model.beam, model.loads)), compile_s, jax.block_until_ready(run(model.beam, model.loads))
+    topology, config, params = equilibrium_problem(case, build_model(case))
+    run, compile_s = harness.aot(equilibrium.solve, topology, config, params, solver_options(case))
+    return (lambda: run(params)), compile_s, jax.block_until_ready(run(params))
 
 
 def main():

@@ -1,7 +1,7 @@
 """Morphing benchmark (issues 5 and 13): two trimmed morphed HALE wings, the morphing benchmark's (16 elements,
 trimmed to 200 N, one fold, one sheared and one twisted segment) and issue 13's folded wing (20 elements,
 trimmed to 250 N, one fold of -30 deg at node 15), with the case file's default solver settings. Per wing:
-the compiled trimmed solve (`solve_aeroelastic`, from the undeformed state, morphing stage included) and
+the compiled trimmed solve (`equilibrium.solve`, from the undeformed state, morphing stage included) and
 `solve_case` (compiled, without the energy path), timed in alternating rounds (`harness`); and a 20-point
 actuation-energy path of the morphing benchmark's wing. Writes benchmarks/results/morphing.json and .md.
 Run: .venv/bin/python benchmarks/bench_morphing.py [--quick] [--out DIR]

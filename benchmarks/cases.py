@@ -7,10 +7,10 @@ import numpy as np
 
 import harness
 
+from morphjax import equilibrium
 from morphjax.case import load_case
-from morphjax.equilibrium import solve_aeroelastic
 from morphjax.model import build_model
-from morphjax.problem import aeroelastic_problem, solver_options
+from morphjax.problem import equilibrium_problem, solver_options
 from morphjax.studies import hale as study
 
 ELEMENTS = 20  # elements = panels on the half span (issue 13's HALE case)
@@ -39,11 +39,11 @@ FOLDED_TITLE = "HALE wing, 20 elements, trimmed to 250 N at 25 m/s, one fold of 
 
 
 def compiled_solve(source):
-    """The compiled aeroelastic solve of a case (`equilibrium.solve_aeroelastic` of its problem, from the
+    """The compiled aeroelastic solve of a case (`equilibrium.solve` of its problem, from the
     undeformed state), as a zero-argument callable, with its compile time (s) and its solution."""
     case = load_case(source)
-    topology, config, params = aeroelastic_problem(case, build_model(case))
-    run, compile_s = harness.aot(solve_aeroelastic, topology, config, params, solver_options(case))
+    topology, config, params = equilibrium_problem(case, build_model(case))
+    run, compile_s = harness.aot(equilibrium.solve, topology, config, params, solver_options(case))
     solution = jax.block_until_ready(run(params))
     return (lambda: run(params)), compile_s, solution
 

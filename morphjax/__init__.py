@@ -14,9 +14,10 @@ jax.config.update("jax_enable_x64", True)
 
 from morphjax.api import actuation_energy, solve_case  # noqa: E402
 from morphjax.case import CaseError, load_case, to_toml  # noqa: E402
+from morphjax.result import Result  # noqa: E402
 from morphjax.sensitivity import case_function, jacobian_table, value_and_jacobian  # noqa: E402
 from morphjax.solver import ConvergenceError  # noqa: E402
 from morphjax.sweep import sharded, sweep  # noqa: E402
 
-__all__ = ["CaseError", "ConvergenceError", "actuation_energy", "case_function", "jacobian_table", "load_case",
-           "sharded", "solve_case", "sweep", "to_toml", "value_and_jacobian"]
+__all__ = ["CaseError", "ConvergenceError", "Result", "actuation_energy", "case_function", "jacobian_table",
+           "load_case", "sharded", "solve_case", "sweep", "to_toml", "value_and_jacobian"]

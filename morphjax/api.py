@@ -7,19 +7,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from morphjax import solver
+from morphjax import equilibrium, solver
 from morphjax.case import CaseError, load_case
-from morphjax.equilibrium import AeroelasticState, solve_aeroelastic, solve_structure
 from morphjax.model import State, build_model
 from morphjax.morphing import MechanismAngles
-from morphjax.problem import (PathModel, aero_config, aeroelastic_problem, case_angles, check_flight, flight_condition,
-                              morphing_path, pitch, solver_options, staged)
-from morphjax.result import KINDS, compiled
+from morphjax.problem import (PathModel, case_angles, check_flight, equilibrium_problem, flight_condition,
+                              morphing_path, pitch, solver_options)
+from morphjax.result import KINDS, Result, compiled
 from morphjax.rotations import exp_so3
 from morphjax.validity import model_warnings
 
-__all__ = ["actuation_energy", "aero_config", "aeroelastic_problem", "case_angles", "failure_message",
-           "flight_condition", "pitch", "solve_case", "solver_options", "staged", "start_state"]
+__all__ = ["actuation_energy", "case_angles", "equilibrium_problem", "failure_message", "flight_condition", "pitch",
+           "solve_case", "solver_options", "start_state"]
 
 
 def python(tree):
@@ -27,27 +26,11 @@ def python(tree):
     return jax.tree_util.tree_map(lambda a: np.asarray(a).tolist(), jax.device_get(tree))
 
 
-def _solver_of(case, model):
-    """`solve(beam, params=None, start=None) -> solution` for a case (structural or aeroelastic), and its
-    problem; start: a solver state of the same mesh (`start_state`) to start Newton from."""
-    options = solver_options(case)
-    if case.flight is None:
-        return (lambda beam, params=None, start=None: solve_structure(model.topology, beam, model.loads, options,
-                                                                      staged(case), start)), None
-    topology, config, params0 = aeroelastic_problem(case, model)
-
-    def solve(beam, params=None, start=None):
-        return solve_aeroelastic(topology, config, (params0 if params is None else params)._replace(beam=beam),
-                                 options, start)
-
-    return solve, (topology, config, params0)
-
-
 def start_state(case, model, start):
     """The solver state to start a solve of `case` from: `start` is an earlier result dictionary of the same
     mesh (nodes.position, nodes.rotation, alpha; fold slaves placed on their masters, turned by this case's
     fold, multipliers zero), a `Solution` or a solver state. None: None (a cold start)."""
-    if start is None or isinstance(start, (State, AeroelasticState)):
+    if start is None or isinstance(start, State):
         return start
     if hasattr(start, "state"):
         return start.state
@@ -67,7 +50,7 @@ def start_state(case, model, start):
     mu = jnp.zeros((len(model.topology.hinges), 6))
     if case.flight is None:
         return State(x, R, mu)
-    return AeroelasticState(x, R, mu, jnp.radians(jnp.asarray(start.get("alpha", case.flight.alpha), dtype=float)))
+    return State(x, R, mu, jnp.radians(jnp.asarray(start.get("alpha", case.flight.alpha), dtype=float)))
 
 
 def actuation_energy(source, start=None, points=None):
@@ -79,14 +62,13 @@ def actuation_energy(source, start=None, points=None):
     model = build_model(case)
     end = case_angles(case)
     begin = MechanismAngles(*(np.zeros_like(a) for a in end)) if start is None else case_angles(load_case(start))
-    solve, problem = _solver_of(case, model)
+    topology, config, params1 = equilibrium_problem(case, model)
     points = points or case.solver.energy_points
     if case.flight is not None:
-        topology, config, params1 = problem
         params0 = params1
         if start is not None:
             other = load_case(start)
-            _, config0, params0 = aeroelastic_problem(other, build_model(other))
+            _, config0, params0 = equilibrium_problem(other, build_model(other))
             if config0 != config:
                 raise CaseError("start: the path's end points need the same aerodynamic settings (trim, symmetry)")
         path = _aeroelastic_path(topology, config, solver_options(case), points, model.beam, model.mechanisms,
@@ -94,7 +76,11 @@ def actuation_energy(source, start=None, points=None):
         if not all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(path)):
             raise solver.ConvergenceError("a solve along the morphing path did not converge")
     else:
-        path = morphing_path(model, lambda beam, l: _converged(solve(beam)).state, begin, end, points)
+        def solve_at(beam, _):
+            return _converged(equilibrium.solve(topology, config, params1._replace(beam=beam),
+                                                solver_options(case))).state
+
+        path = morphing_path(model, solve_at, begin, end, points)
     return {kind: [{"work": float(w), "energy": float(e)} for w, e in zip(*path[kind])] for kind in path}
 
 
@@ -106,7 +92,7 @@ def _aeroelastic_path(topology, config, options, points, beam, mechanisms, param
     def solve_at(b, l):
         flight, lift = jax.tree_util.tree_map(lambda a, c: a + l * (c - a), (params0.flight, params0.target_lift),
                                               (params1.flight, params1.target_lift))
-        sol = solve_aeroelastic(topology, config, params1._replace(beam=b, flight=flight, target_lift=lift), options)
+        sol = equilibrium.solve(topology, config, params1._replace(beam=b, flight=flight, target_lift=lift), options)
         return jax.tree_util.tree_map(lambda a: jnp.where(sol.status.converged, a, jnp.nan), sol.state)
 
     return morphing_path(PathModel(topology, beam, mechanisms), solve_at, begin, end, points, vectorize=True)
@@ -136,7 +122,8 @@ def _converged(solution):
 
 
 def solve_case(source, raise_on_failure=True, start=None, energy=False):
-    """Solve a case and return its result dictionary (DESIGN.md section 5): `result.evaluate` compiled once
+    """Solve a case and return its result dictionary (DESIGN.md section 5; a `Result`, which also gives attribute
+    access: `r.tip.twist`, `r.nodes.position` as a NumPy array): `result.evaluate` compiled once
     per case family (a second case of the same mesh and settings with other numbers does not compile
     again), run once and converted to Python numbers; title and warnings are added on the host.
 
@@ -158,10 +145,11 @@ def solve_case(source, raise_on_failure=True, start=None, energy=False):
     tree, state, beam = jax.device_get(run(x, None if start is None else start_state(case, build_model(case), start)))
     tree = python(tree)
     panel_cl = tree["aero"]["panels"]["cl"] if "aero" in tree else None
-    result = {"title": case.title, **{k: tree.pop(k) for k in ("converged", "load_level", "iterations", "steps",
-                                                                "residual_norm", "singular", "fallback")},
-              **{k: tree.pop(k) for k in ("nodes", "tip", "root")},
-              "warnings": model_warnings(topology, beam, state, panel_cl, mach), **tree}
+    result = Result({"title": case.title, **{k: tree.pop(k) for k in ("converged", "load_level", "iterations",
+                                                                       "steps", "residual_norm", "singular",
+                                                                       "fallback")},
+                     **{k: tree.pop(k) for k in ("nodes", "tip", "root")},
+                     "warnings": model_warnings(topology, beam, state, panel_cl, mach), **tree})
     if not np.isfinite(result["residual_norm"]):
         result["residual_norm"] = None
     if not result["converged"]:

@@ -75,14 +75,12 @@ def _write_files(args, case, result):
 def check_case(source):
     """Everything that can be checked of a case without solving it: the schema (`load_case`), the mesh and
     its indices (`build_model`) and the flight condition (Mach from ISA). Returns the `Case`."""
-    from morphjax.api import aeroelastic_problem
     from morphjax.case import load_case
     from morphjax.model import build_model
+    from morphjax.problem import equilibrium_problem
 
     case = load_case(source)
-    model = build_model(case)
-    if case.flight is not None:
-        aeroelastic_problem(case, model)
+    equilibrium_problem(case, build_model(case))
     return case
 
 

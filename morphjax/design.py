@@ -25,11 +25,11 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from morphjax import api
 from morphjax.case import CaseError, load_case
-from morphjax.equilibrium import AeroelasticState, initial_state
+from morphjax.equilibrium import initial_state
 from morphjax.model import build_model
 from morphjax.optimize import MMAOptions, minimize, minimize_jax, to_result
+from morphjax.problem import equilibrium_problem
 from morphjax.sensitivity import case_function, case_value, with_values
 from morphjax.sweep import sharded
 
@@ -163,12 +163,7 @@ def unloaded_state(source):
     warm start (`case_function`'s f.solve) for every case of its family: from it, the warm start's single
     step to the full load is the default cold solve."""
     case = load_case(source)
-    model = build_model(case)
-    if case.flight is None:
-        return initial_state(model.topology, model.beam, api.staged(case))
-    topology, config, params = api.aeroelastic_problem(case, model)
-    s = initial_state(topology, params.beam, config.staged)
-    return AeroelasticState(s.x, s.R, s.mu, jnp.asarray(params.flight.alpha, dtype=float))
+    return initial_state(*equilibrium_problem(case, build_model(case)))
 
 
 @_cached

@@ -1,12 +1,11 @@
-"""The static equilibrium residuals, reduced to the free dofs, and their jitted solves.
+"""The static equilibrium of a wing, structural or aeroelastic (aerodynamics optional), reduced to the free
+dofs, and its jitted solve.
 
-Structure: r(p) = f_int(p) - lam f_ext(p), J = dr/dp from `jax.jacfwd` of the element forces and nodal
-loads (paper eq. 5). Aeroelastic: r(p) = f_int(p) - f_a(p, lam q, alpha) - lam f_ext(p) (paper eq. 15),
-optionally with the trim equation (eqs. 16-18). One residual serves Newton, the tangent, the gradients and
-the stability checks.
+r(p) = f_int(p) - f_a(p, lam q, alpha) - lam f_ext(p) = 0 (paper eqs. 5 and 15; f_a only when the problem
+has a lifting surface), optionally with the trim equation (eqs. 16-18); J = dr/dp exact. One residual
+serves Newton, the tangent, the gradients and the analyses of `morphjax.analysis`.
 """
 
-import math
 from dataclasses import dataclass, replace
 from functools import partial
 from typing import NamedTuple, Optional
@@ -15,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from morphjax import aero, implicit, solver
+from morphjax.aero import AeroResult
 from morphjax.model import Beam, Loads, State, undeformed_state
 from morphjax.morphing import hinge_system
 from morphjax.rotations import skew
@@ -22,18 +22,49 @@ from morphjax.structure import kinematics
 from morphjax.structure.assembly import element_stiffness, external_forces, internal_forces
 
 __all__ = [
-    "AeroConfig", "AeroelasticParams", "AeroelasticSolution", "AeroelasticState", "MAX_ROTATION_INCREMENT", "Solution",
-    "StructureParams", "UNLOADED_SIGN", "aeroelastic_residual", "aeroelastic_update", "characteristic_length",
-    "constrained_system", "divergence_dynamic_pressure", "divergence_speed", "expand", "flight_at", "initial_state",
-    "is_chain", "levels", "lift_direction", "limited_update", "linear_response", "morphed", "root_reaction",
-    "solve_aeroelastic", "solve_structure", "state_tangent", "structural_residual",
+    "Config", "MAX_ROTATION_INCREMENT", "Params", "Solution", "UNLOADED_SIGN", "characteristic_length",
+    "constrained_system", "expand", "flight_at", "initial_state", "is_chain", "levels", "lift_direction",
+    "limited_update", "morphed", "residual", "root_reaction", "solve", "state_tangent", "structural_params",
+    "update",
 ]
 
 
-class StructureParams(NamedTuple):
+@dataclass(frozen=True)
+class Config:
+    """Static settings of an equilibrium problem: whether the continuation morphs first and loads after
+    (`levels`), and of the aerodynamic model (used only when the problem has a lifting surface): mirror
+    image wing, finite wake (None: semi-infinite legs), whether alpha is trimmed (an unknown) or prescribed,
+    2-D strip theory instead of the lattice, and whether each panel's induced drag loads the structure
+    (paper section 5, `aero.solve_aero`)."""
+
+    symmetric: bool = True
+    wake_length: Optional[float] = None
+    trim: bool = False
+    strip: bool = False
+    staged: bool = False
+    induced_drag_load: bool = True
+
+
+class Params(NamedTuple):
+    """Traced numbers of an equilibrium problem: the beam, its local element stiffness (n_el, 6, 6) from
+    `element_stiffness(beam)`, the applied loads and, for a static aeroelastic problem, the lifting surface
+    and flight condition (alpha: prescribed, or the initial guess when trimming); target_lift:
+    load_factor * weight (N, whole aircraft), the trimmed lift; max_alpha: the largest |alpha| (rad) a trim
+    may reach (the attached-flow range of the model): beyond it the residual is NaN, so the Newton step
+    fails and the continuation stops there. Without a surface (None) the problem is structural."""
+
     beam: Beam
-    stiffness: jnp.ndarray  # (n_el, 6, 6) local element stiffness, from element_stiffness(beam)
+    stiffness: jnp.ndarray
     loads: Loads
+    surface: Optional[aero.Surface] = None
+    flight: Optional[aero.Flight] = None
+    target_lift: Optional[jnp.ndarray] = None
+    max_alpha: Optional[jnp.ndarray] = None
+
+
+def structural_params(beam, loads):
+    """`Params` of the loaded beam without aerodynamics."""
+    return Params(beam, element_stiffness(beam), loads)
 
 
 def morphed(beam, lam):
@@ -51,9 +82,14 @@ def levels(lam, staged):
     return 1.0, lam
 
 
-def initial_state(topology, beam, staged):
-    """Where the continuation starts: the unloaded morphed wing (staged), else the undeformed one."""
-    return kinematics.stress_free_state(topology, beam) if staged else undeformed_state(beam)
+def initial_state(topology, config, params):
+    """Where the continuation starts: the unloaded morphed wing (staged), else the undeformed one; with
+    aerodynamics alpha is the flight condition's (the trim's initial guess)."""
+    beam = params.beam
+    state = kinematics.stress_free_state(topology, beam) if config.staged else undeformed_state(beam)
+    if params.surface is None:
+        return state
+    return state._replace(alpha=jnp.asarray(params.flight.alpha, dtype=float))
 
 
 def constrained_system(topology, beam, state, r_full, J_full):
@@ -66,18 +102,6 @@ def constrained_system(topology, beam, state, r_full, J_full):
     r = jnp.concatenate([(r_full + g_mu)[free], c])
     J = jnp.block([[(J_full + h)[free][:, free], Gf.T], [Gf, jnp.zeros((c.size, c.size))]])
     return r, J
-
-
-def structural_residual(topology, staged, state, params, lam):
-    """(r, J, scale) over [free dofs, fold multipliers] for the structural problem."""
-    morph, lam = levels(lam, staged)
-    beam = morphed(params.beam, morph)
-    f_int, k_int = internal_forces(topology, beam, params.stiffness, state)
-    f_ext, k_ext = external_forces(params.loads, state)
-    r, J = constrained_system(topology, beam, state, f_int - lam * f_ext, k_int - lam * k_ext)
-    free = topology.free_dofs
-    scale = jnp.linalg.norm((lam * f_ext)[free]) + jnp.linalg.norm(f_int[free]) + 1e-300
-    return r, J, scale
 
 
 def is_chain(topology):
@@ -99,7 +123,7 @@ def state_tangent(topology, state, dz):
     dq = expand(topology, dz[:n_free])
     tangent = state._replace(x=dq[:, :3], R=skew(dq[:, 3:]) @ state.R,
                              mu=dz[n_free:n_free + state.mu.size].reshape(state.mu.shape))
-    if isinstance(state, AeroelasticState):
+    if state.alpha is not None:
         tangent = tangent._replace(alpha=dz[-1] if dz.size > n_free + state.mu.size else 0.0 * state.alpha)
     return tangent
 
@@ -142,85 +166,14 @@ def root_reaction(x, nodal_loads):
 
 
 class Solution(NamedTuple):
-    """A converged (or partial) equilibrium: the state, the solver status, and the reaction force and
-    moment (6,) that the clamp applies at the root node (body frame)."""
+    """A converged (or partial) equilibrium: the state, the solver status, the reaction force and moment
+    (6,) that the clamp applies at the root node (body frame), and the aerodynamic result at the state
+    reached (None without aerodynamics)."""
 
     state: State
     status: solver.Status
     reaction: jnp.ndarray
-
-
-@partial(jax.jit, static_argnames=("topology", "options", "staged"))
-def solve_structure(topology, beam, loads, options=solver.Options(), staged=False, start=None):
-    """Static equilibrium of the loaded beam (no aerodynamics): a `Solution`. staged: see `levels`; start: a
-    `State` of the same mesh to start from (`solver.solve`). The state is differentiable in beam and loads by
-    implicit differentiation (`implicit.root`)."""
-    params = StructureParams(beam, element_stiffness(beam), loads)
-    residual = partial(structural_residual, topology, staged)
-    if options.linear_solver == "auto":  # decided from the static topology, not per iteration
-        options = replace(options, linear_solver="chain" if is_chain(topology) else "lu")
-    state, status, factors = solver.solve(
-        residual,
-        lambda s, dz, p: limited_update(topology, p.beam, s, dz),
-        initial_state(topology, beam, staged),
-        jax.lax.stop_gradient(params),
-        characteristic_length(beam),
-        options,
-        start,
-        UNLOADED_SIGN,
-        factors=True,
-    )
-    state = implicit.root(lambda s, p: residual(s, p, 1.0)[0], partial(state_tangent, topology), state, params,
-                          factors)
-    f_ext, _ = external_forces(loads, state)
-    load = levels(status.load_level, staged)[1]
-    return Solution(state, status, root_reaction(state.x, load * f_ext.reshape(-1, 6)))
-
-
-# --- static aeroelasticity (paper section 6) -------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class AeroConfig:
-    """Static settings of the aerodynamic model: mirror image wing, finite wake (None: semi-infinite legs),
-    whether alpha is trimmed (an unknown) or prescribed, 2-D strip theory instead of the lattice, and whether
-    the continuation morphs first and loads after (`levels`), and whether each panel's induced drag loads the
-    structure (paper section 5, `aero.solve_aero`)."""
-
-    symmetric: bool = True
-    wake_length: Optional[float] = None
-    trim: bool = False
-    strip: bool = False
-    staged: bool = False
-    induced_drag_load: bool = True
-
-
-class AeroelasticParams(NamedTuple):
-    """Traced numbers of a static aeroelastic case.
-
-    flight: target flight condition (alpha: prescribed, or the initial guess when trimming);
-    target_lift: load_factor * weight (N, whole aircraft), the trimmed lift; max_alpha: the largest |alpha|
-    (rad) a trim may reach (the attached-flow range of the model): beyond it the residual is NaN, so the
-    Newton step fails and the continuation stops there.
-    """
-
-    beam: Beam
-    stiffness: jnp.ndarray
-    loads: Loads
-    surface: aero.Surface
-    flight: aero.Flight
-    target_lift: jnp.ndarray
-    max_alpha: jnp.ndarray = math.radians(30.0)  # a float, not jnp: no backend started on import
-
-
-class AeroelasticState(NamedTuple):
-    """Node positions x (n_nodes, 3), rotations R (n_nodes, 3, 3), fold multipliers mu (n_fold, 6), angle of
-    attack alpha (rad)."""
-
-    x: jnp.ndarray
-    R: jnp.ndarray
-    mu: jnp.ndarray
-    alpha: jnp.ndarray
+    aero: Optional[AeroResult] = None
 
 
 def flight_at(config, params, state, lam):
@@ -236,13 +189,20 @@ def lift_direction(alpha):
     return jnp.stack([-s, 0.0 * s, c]), jnp.stack([-c, 0.0 * s, -s])
 
 
-def aeroelastic_residual(topology, config, state, params, lam, tangent=True):
-    """(r, J, scale) of f_int(p) - f_a(p, lam q, alpha) - lam f_ext = 0 (paper eq. 15), and when trimmed
-    the lift equation lift(p, alpha) - lam * target_lift = 0 with alpha an unknown (eqs. 16-18).
+def _aero_settings(config):
+    return dict(symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip,
+                induced_drag_load=config.induced_drag_load)
+
+
+def residual(topology, config, state, params, lam, tangent=True):
+    """(r, J, scale) over [free dofs, fold multipliers (, alpha when trimmed)] of
+    f_int(p) - f_a(p, lam q, alpha) - lam f_ext = 0 (paper eqs. 5 and 15, f_a = 0 without a surface), and
+    when trimmed the lift equation lift(p, alpha) - lam * target_lift = 0 with alpha an unknown (eqs. 16-18).
 
     J is exact: the structural tangent (jacfwd per element), minus the aerodynamic stiffness (assembled
     from local derivatives, `aero.solve_aero_with_stiffness`), minus the follower-load stiffness.
-    tangent=False: r only (J is None), without the aerodynamic stiffness (the implicit gradient's dr/dp).
+    scale: the force scale of the relative tolerance. tangent=False: r only (J is None), without the
+    aerodynamic stiffness (the implicit gradient's dr/dp).
     """
     n = 6 * topology.n_nodes
     free = topology.free_dofs
@@ -250,14 +210,17 @@ def aeroelastic_residual(topology, config, state, params, lam, tangent=True):
     beam = morphed(params.beam, morph)
     f_int, k_int = internal_forces(topology, beam, params.stiffness, state)
     f_ext, k_ext = external_forces(params.loads, state)
-    settings = dict(symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip,
-                    induced_drag_load=config.induced_drag_load)
+    if params.surface is None:
+        r, J = constrained_system(topology, beam, state, f_int - lam * f_ext, k_int - lam * k_ext)
+        scale = jnp.linalg.norm(f_int[free]) + jnp.linalg.norm(lam * f_ext[free])
+        return r, J if tangent else None, scale + 1e-300
     flight = flight_at(config, params, state, lam)
     if tangent:
-        res, stiff = aero.solve_aero_with_stiffness(state.x, state.R, params.surface, flight, **settings)
+        res, stiff = aero.solve_aero_with_stiffness(state.x, state.R, params.surface, flight,
+                                                    **_aero_settings(config))
         k_a = stiff.dq.reshape(n, n)
     else:
-        res, k_a = aero.solve_aero(state.x, state.R, params.surface, flight, **settings), jnp.zeros((n, n))
+        res, k_a = aero.solve_aero(state.x, state.R, params.surface, flight, **_aero_settings(config)), 0.0
     f_a = jnp.concatenate([res.force, res.moment], -1).reshape(-1)
     r, J = constrained_system(topology, beam, state, f_int - f_a - lam * f_ext, k_int - k_a - lam * k_ext)
     scale = jnp.linalg.norm(f_int[free]) + jnp.linalg.norm(f_a[free]) + jnp.linalg.norm(lam * f_ext[free])
@@ -285,83 +248,41 @@ def aeroelastic_residual(topology, config, state, params, lam, tangent=True):
     return r, J, scale
 
 
-def aeroelastic_update(topology, config, beam, state, dz):
-    """Apply a Newton increment to (x, R) (`limited_update`) and to alpha if trimmed."""
+def update(topology, config, beam, state, dz):
+    """Apply a Newton increment to (x, R, mu) (`limited_update`) and to alpha if trimmed."""
     if not config.trim:
         return limited_update(topology, beam, state, dz)
     return limited_update(topology, beam, state, dz[:-1])._replace(alpha=state.alpha + dz[-1])
 
 
-class AeroelasticSolution(NamedTuple):
-    """State, solver status, root reaction (6,) and the aerodynamic result at the state reached."""
-
-    state: AeroelasticState
-    status: solver.Status
-    reaction: jnp.ndarray
-    aero: aero.AeroResult
-
-
 @partial(jax.jit, static_argnames=("topology", "config", "options"))
-def solve_aeroelastic(topology, config, params, options=solver.Options(), start=None):
-    """Static aeroelastic equilibrium, continuation in dynamic pressure (and applied loads) from 0 to 1, or
-    from `start` (an `AeroelasticState` of the same mesh, `solver.solve`).
-    The state (and all that follows from it) is differentiable in every number of `params` by implicit
-    differentiation (`implicit.root`), in forward and reverse mode and under `jax.vmap`."""
-    x0 = initial_state(topology, params.beam, config.staged)
-    state0 = AeroelasticState(x0.x, x0.R, x0.mu, jnp.asarray(params.flight.alpha, dtype=float))
-    residual = partial(aeroelastic_residual, topology, config)
-    options = replace(options, linear_solver="lu")  # the lattice couples every node: never a chain Jacobian
+def solve(topology, config, params, options=solver.Options(), start=None):
+    """Static equilibrium, structural or aeroelastic (with a surface in `params`): continuation in the loads
+    and the dynamic pressure from 0 to 1, or from `start` (a `State` of the same mesh, `solver.solve`); a
+    `Solution`. The state (and all that follows from it) is differentiable in every number of `params` by
+    implicit differentiation (`implicit.root`), in forward and reverse mode and under `jax.vmap`."""
+    aerodynamic = params.surface is not None
+    if config.trim and not aerodynamic:
+        raise ValueError("a trimmed problem needs a lifting surface (Params.surface)")
+    if aerodynamic:  # the lattice couples every node: never a chain Jacobian
+        options = replace(options, linear_solver="lu")
+    elif options.linear_solver == "auto":  # decided from the static topology, not per iteration
+        options = replace(options, linear_solver="chain" if is_chain(topology) else "lu")
+    equations = partial(residual, topology, config)
     state, status, factors = solver.solve(
-        residual,
-        lambda s, dz, p: aeroelastic_update(topology, config, p.beam, s, dz),
-        jax.lax.stop_gradient(state0), jax.lax.stop_gradient(params), characteristic_length(params.beam), options,
-        start, UNLOADED_SIGN, factors=True)
-    state = implicit.root(lambda s, p: residual(s, p, 1.0, tangent=False)[0], partial(state_tangent, topology),
+        equations,
+        lambda s, dz, p: update(topology, config, p.beam, s, dz),
+        jax.lax.stop_gradient(initial_state(topology, config, params)), jax.lax.stop_gradient(params),
+        characteristic_length(params.beam), options, start, UNLOADED_SIGN, factors=True)
+    state = implicit.root(lambda s, p: equations(s, p, 1.0, tangent=False)[0], partial(state_tangent, topology),
                           state, params, factors)
+    lam = levels(status.load_level, config.staged)[1]
+    f_ext, _ = external_forces(params.loads, state)
+    if not aerodynamic:
+        return Solution(state, status, root_reaction(state.x, lam * f_ext.reshape(-1, 6)))
     if not config.trim:
         state = state._replace(alpha=jnp.asarray(params.flight.alpha, dtype=float))
-    lam = levels(status.load_level, config.staged)[1]
     result = aero.solve_aero(state.x, state.R, params.surface, flight_at(config, params, state, lam),
-                             symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip,
-                             induced_drag_load=config.induced_drag_load)
-    f_ext, _ = external_forces(params.loads, state)
+                             **_aero_settings(config))
     loads = jnp.concatenate([result.force, result.moment], -1) + lam * f_ext.reshape(-1, 6)
-    return AeroelasticSolution(state, status, root_reaction(state.x, loads), result)
-
-
-@partial(jax.jit, static_argnames=("topology", "config"))
-def divergence_dynamic_pressure(topology, config, params):
-    """Static divergence: the lowest dynamic pressure q_D (Pa) at which the aeroelastic tangent at the
-    undeformed state, K - q A, becomes singular (A the aerodynamic stiffness per unit dynamic pressure at
-    alpha = 0): q_D = 1 / max mu over the real positive eigenvalues mu of K^-1 A. inf if there is none.
-    """
-    state = undeformed_state(params.beam)
-    free = topology.free_dofs
-    n = 6 * topology.n_nodes
-    _, k = internal_forces(topology, params.beam, params.stiffness, state)
-    unit = params.flight._replace(alpha=jnp.zeros(()), density=2.0 / params.flight.speed**2)
-    _, stiff = aero.solve_aero_with_stiffness(state.x, state.R, params.surface, unit, symmetric=config.symmetric,
-                                              wake_length=config.wake_length, strip=config.strip,
-                                              induced_drag_load=config.induced_drag_load)
-    a = stiff.dq.reshape(n, n)[free][:, free]
-    mu = jnp.linalg.eigvals(jnp.linalg.solve(k[free][:, free], a))
-    real = (jnp.abs(mu.imag) <= 1e-9 * jnp.abs(mu)) & (mu.real > 0)
-    return 1.0 / jnp.max(jnp.where(real, mu.real, 0.0))
-
-
-def divergence_speed(topology, config, params):
-    """Divergence speed (m/s) at the case's density: sqrt(2 q_D / rho)."""
-    return jnp.sqrt(2.0 * divergence_dynamic_pressure(topology, config, params) / params.flight.density)
-
-
-@partial(jax.jit, static_argnames=("topology", "config", "options"))
-def linear_response(topology, config, params, options=solver.Options()):
-    """The linearised aeroelastic response about the unloaded (morphed) shape: (unloaded state, linear
-    state), the second one exact Newton step at the full load from the first. The nonlinear solution tends
-    to it as the load vanishes (the small-load check of the geometric nonlinearity)."""
-    unloaded = params._replace(flight=params.flight._replace(density=0.0 * params.flight.density),
-                               target_lift=0.0 * params.target_lift, loads=jax.tree_util.tree_map(
-                                   lambda a: 0.0 * a, params.loads))
-    base = solve_aeroelastic(topology, config, unloaded, options).state
-    r, J, _ = aeroelastic_residual(topology, config, base, params, 1.0)
-    return base, aeroelastic_update(topology, config, params.beam, base, jnp.linalg.solve(J, -r))
+    return Solution(state, status, root_reaction(state.x, loads), result)

@@ -6,7 +6,7 @@ stiffness, geometry and loads without recompiling.
 """
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import numpy as np
 import jax.numpy as jnp
@@ -97,8 +97,9 @@ class Loads(NamedTuple):
 
 
 class State(NamedTuple):
-    """Deformed configuration: node positions x (n_nodes, 3) m, nodal rotations R (n_nodes, 3, 3), and the
-    Lagrange multipliers mu (n_fold, 6) of the fold hinges (hinge force N, hinge moment N m).
+    """Deformed configuration: node positions x (n_nodes, 3) m, nodal rotations R (n_nodes, 3, 3), the
+    Lagrange multipliers mu (n_fold, 6) of the fold hinges (hinge force N, hinge moment N m), and the angle
+    of attack alpha (rad) of an aeroelastic problem (None for a structural one).
 
     Rotations are stored as matrices and updated multiplicatively (R <- exp(dtheta) R), so that rotations of
     2 pi and beyond carry no singularity.
@@ -107,6 +108,7 @@ class State(NamedTuple):
     x: jnp.ndarray
     R: jnp.ndarray
     mu: jnp.ndarray
+    alpha: Optional[jnp.ndarray] = None
 
 
 def undeformed_state(beam):

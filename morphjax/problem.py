@@ -1,4 +1,4 @@
-"""Case -> problem: the static settings of a case (topology, `AeroConfig`, solver options) and its numbers
+"""Case -> problem: the static settings of a case (topology, `Config`, solver options) and its numbers
 (the real numbers of the case file, traced), and the morphing-path quadrature on a problem (DESIGN.md
 sections 4-5). Nothing here solves on the host: every function traces."""
 
@@ -13,16 +13,16 @@ from pydantic import BaseModel
 from morphjax import aero, solver
 from morphjax.atmosphere import isa
 from morphjax.case import CaseError
-from morphjax.equilibrium import AeroConfig, AeroelasticParams
+from morphjax.equilibrium import Config, Params, structural_params
 from morphjax.morphing import (MechanismAngles, actuation_moments, beam_with, fold_moments, gauss_levels,
                                path_integrals)
 from morphjax.structure.assembly import element_stiffness
 from morphjax.validity import mach_warning
 
 __all__ = [
-    "PathModel", "aero_config", "aero_surface", "aeroelastic_params", "aeroelastic_problem", "case_angles",
-    "case_numbers", "case_value", "check_flight", "flight_condition", "mechanism_moments", "morphing", "morphing_path",
-    "pitch", "problem_topology", "solver_options", "staged", "with_values",
+    "PathModel", "aero_surface", "case_angles", "case_numbers", "case_value", "check_flight", "equilibrium_problem",
+    "flight_condition", "mechanism_moments", "morphing", "morphing_path", "pitch", "problem_config", "problem_params",
+    "problem_topology", "solver_options", "staged", "with_values",
 ]
 
 # numbers that set the mesh or the solver (static), not real inputs
@@ -72,10 +72,12 @@ def aero_surface(case, model):
     return aero.Surface(elements, model.sections.chord0, model.sections.axis, jnp.asarray(area, dtype=float))
 
 
-def aero_config(case):
-    """The static `AeroConfig` of a case with [flight] (trimmed when it has a weight)."""
-    return AeroConfig(case.aero.symmetric, case.aero.wake_length, case.flight.weight > 0.0, staged=staged(case),
-                      induced_drag_load=case.aero.induced_drag_load)
+def problem_config(case):
+    """The static `Config` of a case (with [flight]: its aerodynamic settings, trimmed when it has a weight)."""
+    if case.flight is None:
+        return Config(staged=staged(case))
+    return Config(case.aero.symmetric, case.aero.wake_length, case.flight.weight > 0.0, staged=staged(case),
+                  induced_drag_load=case.aero.induced_drag_load)
 
 
 def problem_topology(case, model):
@@ -86,18 +88,22 @@ def problem_topology(case, model):
     return model.topology
 
 
-def aeroelastic_params(case, model):
-    """`AeroelasticParams` of a case with [flight] (traceable: the case's numbers may be tracers)."""
-    return AeroelasticParams(model.beam, element_stiffness(model.beam), model.loads, aero_surface(case, model),
-                             flight_condition(case), jnp.asarray(case.flight.load_factor * case.flight.weight),
-                             jnp.radians(case.solver.max_alpha))
+def problem_params(case, model):
+    """`Params` of a case (traceable: the case's numbers may be tracers); with [flight] its lifting surface
+    and flight condition."""
+    if case.flight is None:
+        return structural_params(model.beam, model.loads)
+    return Params(model.beam, element_stiffness(model.beam), model.loads, aero_surface(case, model),
+                  flight_condition(case), jnp.asarray(case.flight.load_factor * case.flight.weight),
+                  jnp.radians(case.solver.max_alpha))
 
 
-def aeroelastic_problem(case, model):
-    """(topology, AeroConfig, AeroelasticParams) of a case with [flight], its flight condition checked."""
-    params = aeroelastic_params(case, model)
-    check_flight(params.flight)
-    return problem_topology(case, model), aero_config(case), params
+def equilibrium_problem(case, model):
+    """(topology, Config, Params) of a case, its flight condition checked (`check_flight`) when it has one."""
+    params = problem_params(case, model)
+    if case.flight is not None:
+        check_flight(params.flight)
+    return problem_topology(case, model), problem_config(case), params
 
 
 def morphing(case):
@@ -199,7 +205,7 @@ def case_numbers(case):
 
 def with_values(case, values):
     """A copy of a validated case with the numbers at the dotted paths of `values` replaced (they may be
-    JAX tracers: the copy is not validated again, and `build_model` and `aeroelastic_params` trace)."""
+    JAX tracers: the copy is not validated again, and `build_model` and `problem_params` trace)."""
     for path, value in values.items():
         case = _replace(case, path.split("."), value)
     return case

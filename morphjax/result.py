@@ -4,17 +4,49 @@ and `case_function` runs it with chosen inputs and picks chosen outputs."""
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from morphjax.equilibrium import solve_aeroelastic, solve_structure
+from morphjax import equilibrium
 from morphjax.model import build_model
 from morphjax.morphing import MechanismAngles
-from morphjax.problem import (aero_config, aeroelastic_params, case_angles, case_numbers, mechanism_moments,
-                              morphing, morphing_path, pitch, problem_topology, solver_options, staged, with_values)
+from morphjax.problem import (case_angles, case_numbers, mechanism_moments, morphing, morphing_path, pitch,
+                              problem_config, problem_params, problem_topology, solver_options, with_values)
 from morphjax.rotations import log_so3
 
-__all__ = ["KINDS", "aero_result", "compiled", "evaluate", "morphing_result", "status_result", "structure_result"]
+__all__ = ["KINDS", "Result", "aero_result", "compiled", "evaluate", "morphing_result", "status_result",
+           "structure_result"]
 
 KINDS = ("fold", "shear", "twist")
+
+
+class Result(dict):
+    """The result of a solve: the DESIGN.md section 5 dictionary itself (Python numbers and lists, as JSON
+    writes them), with attribute access besides: `r.tip.twist` (deg), `r.aero.CL`, `r.morphing.fold[0].moment`
+    (N m). An attribute holding numbers is a NumPy array (`r.nodes.position`, (n_nodes, 3) m), one holding a
+    table a list of `Result`s, one holding text (`r.warnings`) the list itself."""
+
+    __slots__ = ()
+
+    def __getattr__(self, name):
+        try:
+            return _attribute(self[name])
+        except KeyError:
+            raise AttributeError(f"the result has no key {name!r} (its keys: {', '.join(self)})") from None
+
+    def __dir__(self):
+        return [*super().__dir__(), *(k for k in self if k.isidentifier())]
+
+
+def _attribute(value):
+    if isinstance(value, dict):
+        return Result(value)
+    if not isinstance(value, list) or not value:
+        return value
+    if all(isinstance(v, dict) for v in value):
+        return [Result(v) for v in value]
+    if any(isinstance(v, str) for v in value):
+        return value
+    return np.asarray(value, dtype=float)
 
 
 def status_result(status):
@@ -81,14 +113,11 @@ def evaluate(case, values, start=None, energy=False):
     traced = with_values(case, values)
     model = build_model(traced)
     options = solver_options(case)
-    if case.flight is None:
-        def solve(beam, start=None):
-            return solve_structure(model.topology, beam, model.loads, options, staged(case), start)
-    else:
-        topology, config, params = problem_topology(case, model), aero_config(case), aeroelastic_params(traced, model)
+    topology, config, params = problem_topology(case, model), problem_config(case), problem_params(traced, model)
 
-        def solve(beam, start=None):
-            return solve_aeroelastic(topology, config, params._replace(beam=beam), options, start)
+    def solve(beam, start=None):
+        return equilibrium.solve(topology, config, params._replace(beam=beam), options, start)
+
     sol = solve(model.beam, start)
     result = {**status_result(sol.status), **structure_result(model, sol.state, sol.reaction)}
     if case.flight is not None:

@@ -54,7 +54,7 @@ def case_function(source, inputs, outputs, with_status=False):
     values may change freely.
 
     Warm starts: `f.solve(x, start=None) -> (y, status, state)` also returns the converged solver state (a
-    pytree of arrays: `equilibrium.State` or `AeroelasticState`), which is a valid `start` for f or
+    pytree of arrays: `model.State`), which is a valid `start` for f or
     f.solve at any other x of the same case: Newton then goes straight to the full load from it, and a warm
     start that fails or lands on another branch is redone cold (`status.fallback`); the answer is the cold
     one's. The start carries no derivative (differentiate in x only, e.g. `jax.jacfwd(f)(x, state)`). An

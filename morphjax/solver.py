@@ -51,7 +51,7 @@ class Options:
     stall_iterations: int = 8
     # "chain": the caller knows J is a chain (`linear.chain_factor`; an iteration whose substructure is
     # singular fails like a non-finite one); "lu": dense LU; "auto": the caller decides from its topology
-    # (`equilibrium.solve_structure`), dense LU where it does not
+    # (`equilibrium.solve`), dense LU where it does not
     linear_solver: str = "auto"
 
     def __post_init__(self):

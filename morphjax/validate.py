@@ -7,9 +7,10 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from morphjax.api import aeroelastic_problem, pitch, solve_case, solver_options
+from morphjax import equilibrium
+from morphjax.analysis import divergence_speed, linear_response
+from morphjax.api import equilibrium_problem, pitch, solve_case, solver_options
 from morphjax.case import load_case
-from morphjax.equilibrium import divergence_speed, linear_response, solve_aeroelastic
 from morphjax.io import write_json, write_text
 from morphjax.model import build_model
 from morphjax.plot import deformed_shapes, spanwise, xy
@@ -98,7 +99,7 @@ def hale_cases(outdir):
         curves.append((f"{alpha:g} deg (morphjax)", x[:, 1], [x[:, 2], _twist_along_span(r, model)], {}))
         curves.append((f"{alpha:g} deg (SHARPy tip)", [y_ref], [[z_ref], None], {"marker": "o", "color": "k"}))
     case = load_case(hale.case(2.0))
-    topology, config, params = aeroelastic_problem(case, build_model(case))
+    topology, config, params = equilibrium_problem(case, build_model(case))
     _, linear = linear_response(topology, replace(config, strip=True), params)
     twist = math.degrees(float(pitch(linear.R[-1] @ jnp.array([1.0, 0.0, 0.0]))))
     rows += [_row("E1 2 deg, linear strip theory (same code)", "tip z (m)", float(linear.x[-1, 2]),
@@ -119,7 +120,7 @@ def hale_cases(outdir):
        "HALE wing: tip deflection against speed", "speed (m/s)", "tip z (m)")
 
     case = load_case(hale.case(0.0))
-    topology, config, params = aeroelastic_problem(case, build_model(case))
+    topology, config, params = equilibrium_problem(case, build_model(case))
     v_d = float(divergence_speed(topology, config, params))
     v_strip = float(divergence_speed(topology, replace(config, strip=True), params))
     rows.append(_row("E1 divergence", "speed (m/s), vortex lattice", v_d, hale.DIVERGENCE_SPEED, 0.10))
@@ -206,11 +207,11 @@ def morphed_hale_cases(outdir):
     for name, (mechanism, speed) in MORPHED_HALE.items():
         case = load_case(hale.case(2.0, speed=speed) | mechanism)
         model = build_model(case)
-        topology, config, params = aeroelastic_problem(case, model)
+        topology, config, params = equilibrium_problem(case, model)
         options = solver_options(case)
         small = params._replace(flight=params.flight._replace(density=params.flight.density / 100))
         base, linear = linear_response(topology, config, small, options)
-        nonlinear = solve_aeroelastic(topology, config, small, options).state
+        nonlinear = equilibrium.solve(topology, config, small, options).state
         tip = topology.tip
         ratio = float((nonlinear.x[tip, 2] - base.x[tip, 2]) / (linear.x[tip, 2] - base.x[tip, 2]))
         rows.append(_row(f"HALE {name}, {speed:g} m/s, q/100", "tip dz nonlinear / linear", ratio, 1.0, 2e-4))

@@ -10,14 +10,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from morphjax import solver
-from morphjax.api import aeroelastic_problem, solve_case
+from morphjax import equilibrium, solver
+from morphjax.analysis import divergence_speed
+from morphjax.api import equilibrium_problem, solve_case
 from morphjax.case import load_case, to_toml
 from morphjax.cli import main
 from jacobian_blocks import block_errors, dof_sets
-from morphjax.equilibrium import (aeroelastic_residual, divergence_speed, expand, solve_aeroelastic,
-                                  undeformed_state, AeroelasticState)
-from morphjax.model import build_model
+from morphjax.equilibrium import expand
+from morphjax.model import build_model, undeformed_state
 from morphjax.structure.assembly import update_state
 from morphjax.studies import hale
 
@@ -25,19 +25,19 @@ from morphjax.studies import hale
 @pytest.fixture(scope="module")
 def untrimmed():
     case = load_case(hale.case(alpha=2.0))
-    return aeroelastic_problem(case, build_model(case))
+    return equilibrium_problem(case, build_model(case))
 
 
 @pytest.fixture(scope="module")
 def trimmed():
     case = load_case(hale.case(alpha=2.0, weight=250.0))
-    return aeroelastic_problem(case, build_model(case))
+    return equilibrium_problem(case, build_model(case))
 
 
 def solve(problem, options=solver.Options(steps=1), **flight):
     topology, config, params = problem
     params = params._replace(flight=params.flight._replace(**flight)) if flight else params
-    sol = solve_aeroelastic(topology, config, params, options)
+    sol = equilibrium.solve(topology, config, params, options)
     assert bool(sol.status.converged), sol.status
     return sol
 
@@ -73,7 +73,7 @@ def test_E1_panel_convergence(untrimmed):
     tips = {}
     for elements in (8, 32):
         case = load_case(hale.case(alpha=2.0, elements=elements))
-        tips[elements] = float(solve(aeroelastic_problem(case, build_model(case))).state.x[-1, 2])
+        tips[elements] = float(solve(equilibrium_problem(case, build_model(case))).state.x[-1, 2])
     tips[16] = float(solve(untrimmed).state.x[-1, 2])
     z_ref = hale.SHARPY_TIP[2.0][1]
     step_coarse, step_fine = tips[8] - tips[16], tips[16] - tips[32]
@@ -87,8 +87,8 @@ def linear_solution(problem, lam):
     """One exact Newton step from the undeformed state: the linear aeroelastic response at load level lam."""
     topology, config, params = problem
     x0 = undeformed_state(params.beam)
-    state = AeroelasticState(x0.x, x0.R, x0.mu, params.flight.alpha)
-    r, J, _ = jax.jit(partial(aeroelastic_residual, topology, config))(state, params, lam)
+    state = x0._replace(alpha=params.flight.alpha)
+    r, J, _ = jax.jit(partial(equilibrium.residual, topology, config))(state, params, lam)
     return update_state(state, expand(topology, jnp.linalg.solve(J, -r)))
 
 
@@ -127,7 +127,7 @@ def test_jacobian_is_exact_and_newton_quadratic(trimmed):
     From a perturbed equilibrium, Newton's residuals fall quadratically."""
     topology, config, params = trimmed
     sol = solve(trimmed)
-    residual = jax.jit(partial(aeroelastic_residual, topology, config))
+    residual = jax.jit(partial(equilibrium.residual, topology, config))
     n_free = topology.free_dofs.size
 
     def perturbed(state, dz):
@@ -151,7 +151,7 @@ def test_jacobian_is_exact_and_newton_quadratic(trimmed):
     assert max(trim_errors.values()) <= 1e-7, trim_errors
 
     # Newton at the full load from the equilibrium at 97% of it: the residual history
-    state = solve_aeroelastic(topology, config, params._replace(target_lift=0.97 * params.target_lift,
+    state = equilibrium.solve(topology, config, params._replace(target_lift=0.97 * params.target_lift,
                               flight=params.flight._replace(density=0.97 * params.flight.density)),
                               solver.Options(steps=1)).state
     steps = []
@@ -175,7 +175,7 @@ def test_trim_meets_the_weight_and_alpha_follows_weight(trimmed):
     topology, config, params = trimmed
     sol = solve(trimmed)
     assert abs(float(sol.aero.lift) - 250.0) <= 1e-8 * 250.0
-    r, J, _ = jax.jit(partial(aeroelastic_residual, topology, config))(sol.state, params, 1.0)
+    r, J, _ = jax.jit(partial(equilibrium.residual, topology, config))(sol.state, params, 1.0)
     rhs = jnp.zeros(J.shape[0]).at[-1].set(1.0)  # d r / d target_lift = -e_last
     dalpha_dw = float(jnp.linalg.solve(J, rhs)[-1])
     dw = 5.0
@@ -202,7 +202,7 @@ def test_continuation_into_divergence_fails_clearly(untrimmed, tmp_path, capsys)
     the solve stops at (V_D / V)^2 with 'singular', exit code 1, converged = false, no NaN in the result."""
     topology, config, params = untrimmed
     fast = params._replace(flight=params.flight._replace(speed=jnp.asarray(60.0), alpha=jnp.asarray(0.0)))
-    sol = solve_aeroelastic(topology, config, fast, solver.Options(steps=10))
+    sol = equilibrium.solve(topology, config, fast, solver.Options(steps=10))
     assert not bool(sol.status.converged) and bool(sol.status.singular)
     v_d = float(divergence_speed(topology, config, fast))
     assert float(sol.status.load_level) <= (v_d / 60.0) ** 2 <= float(sol.status.load_level) + 0.01
@@ -220,7 +220,7 @@ def test_continuation_into_divergence_fails_clearly(untrimmed, tmp_path, capsys)
 def test_trim_beyond_what_the_wing_can_lift_fails_clearly(trimmed):
     topology, config, params = trimmed
     heavy = params._replace(target_lift=jnp.asarray(20000.0))
-    sol = solve_aeroelastic(topology, config, heavy, solver.Options(steps=1))
+    sol = equilibrium.solve(topology, config, heavy, solver.Options(steps=1))
     assert not bool(sol.status.converged)
     assert abs(float(sol.state.alpha)) <= float(params.max_alpha)
     with pytest.raises(solver.ConvergenceError, match="max_alpha"):
@@ -252,7 +252,7 @@ def test_rigid_wing_path_through_the_cli(tmp_path):
     assert main(["solve", str(path), "-o", str(out)]) == 0
     result = json.loads(out.read_text())
     model = build_model(load_case(case))
-    _, _, params = aeroelastic_problem(load_case(case), model)
+    _, _, params = equilibrium_problem(load_case(case), model)
     x0 = undeformed_state(model.beam)
     direct = aero.solve_aero(x0.x, x0.R, params.surface, params.flight, symmetric=True)
     assert result["aero"]["CL"] == pytest.approx(float(direct.CL), rel=1e-12)
@@ -268,14 +268,14 @@ def test_rigid_wing_path_through_the_cli(tmp_path):
 
 
 def test_induced_drag_load_switch_reaches_the_config():
-    """`[aero] induced_drag_load` (default true, paper section 5) sets the static AeroConfig field; a wrong
+    """`[aero] induced_drag_load` (default true, paper section 5) sets the static Config field; a wrong
     type is refused naming the key. (Off, the HALE numbers are those before the induced drag loaded the
     structure: test_E1_hale_tip_against_sharpy.)"""
-    from morphjax.api import aero_config
+    from morphjax.problem import problem_config
     from morphjax.case import CaseError
 
-    assert aero_config(load_case(hale.case(alpha=2.0))).induced_drag_load is True
+    assert problem_config(load_case(hale.case(alpha=2.0))).induced_drag_load is True
     off = hale.case(alpha=2.0) | {"aero": {"symmetric": True, "induced_drag_load": False}}
-    assert aero_config(load_case(off)).induced_drag_load is False
+    assert problem_config(load_case(off)).induced_drag_load is False
     with pytest.raises(CaseError, match="induced_drag_load"):
         load_case(off | {"aero": {"induced_drag_load": [1.0]}})

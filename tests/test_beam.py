@@ -10,13 +10,13 @@ from scipy.integrate import quad, solve_ivp
 from scipy.optimize import fsolve
 from scipy.spatial.transform import Rotation
 
-from morphjax import linear, solver
+from morphjax import equilibrium, linear, solver
 from morphjax.api import solve_case
 from morphjax.case import load_case
 from jacobian_blocks import block_errors, dof_sets
-from morphjax.equilibrium import StructureParams, expand, solve_structure, structural_residual
+from morphjax.equilibrium import Config, expand, structural_params
 from morphjax.model import Loads, build_model, undeformed_state
-from morphjax.structure.assembly import element_stiffness, update_state
+from morphjax.structure.assembly import update_state
 from morphjax.rotations import skew
 from morphjax.structure.element import force_and_tangent, internal_force, local_stiffness
 from morphjax.studies import beams
@@ -38,7 +38,8 @@ def tip_loads(model, force=(0, 0, 0), moment=(0, 0, 0), follower=False):
 
 
 def solve(model, loads, beam=None, options=OPTIONS):
-    sol = solve_structure(model.topology, model.beam if beam is None else beam, loads, options)
+    sol = equilibrium.solve(model.topology, Config(), structural_params(model.beam if beam is None else beam, loads),
+                            options)
     assert bool(sol.status.converged), sol.status
     return sol
 
@@ -175,9 +176,9 @@ def test_tangent_is_symmetric_at_equilibrium(cantilever):
     loads = cantilever.loads._replace(force=cantilever.loads.force.at[-1].set([0.8, -0.4, 3.0])
                                       .at[N // 2].set([0.5, 0.2, -1.0]))
     sol = solve(cantilever, loads)
-    params = StructureParams(cantilever.beam, element_stiffness(cantilever.beam), loads)
+    params = structural_params(cantilever.beam, loads)
     top = cantilever.topology
-    residual = jax.jit(lambda s, p: structural_residual(top, False, s, p, 1.0))
+    residual = jax.jit(lambda s, p: equilibrium.residual(top, Config(), s, p, 1.0))
     J = residual(sol.state, params)[1]
     sets = dof_sets(top.free_dofs)
     errors = block_errors(J, J.T, sets, sets)
@@ -195,9 +196,9 @@ def folded_near_equilibrium():
     top = model.topology
     loads = model.loads._replace(force=model.loads.force.at[-1].set([0.8, -0.4, 3.0]).at[N // 2].set(
         [0.5, 0.2, -1.0]), moment=model.loads.moment.at[-1].set([0.3, 0.2, 0.1]))
-    params = StructureParams(model.beam, element_stiffness(model.beam), loads)
+    params = structural_params(model.beam, loads)
     n_free = top.free_dofs.size
-    residual = jax.jit(lambda s, p, lam: structural_residual(top, False, s, p, lam))
+    residual = jax.jit(lambda s, p, lam: equilibrium.residual(top, Config(), s, p, lam))
 
     def after(state, dz):
         s = update_state(state, expand(top, dz[:n_free]))
@@ -223,7 +224,7 @@ def test_tangent_blocks_equal_finite_differences():
     in the tangent only 9.6e-3 (1e-9); hinge stiffness H dropped 7.4e-3 (6e-10); constraint rows 1% off on
     the master rotations 1.0e-2 (2e-10): each now fails."""
     top, params, state, residual_after, sets = folded_near_equilibrium()
-    J = structural_residual(top, False, state, params, 1.0)[1]
+    J = equilibrium.residual(top, Config(), state, params, 1.0)[1]
     n = J.shape[0]
     h = 1e-6
     fd = jnp.stack([(residual_after(h * e) - residual_after(-h * e)) / (2 * h) for e in jnp.eye(n)], axis=1)

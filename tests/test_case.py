@@ -224,15 +224,15 @@ def test_flight_and_aero_keys_reach_the_problem():
     """`symmetric = false`, `wake_length`, `reference_area`, `load_factor` (trimmed lift = load_factor x
     weight) and `axis` are what the solver gets; the defaults (mirror image, semi-infinite wake, developed
     area of both wings) where they are not given."""
-    from morphjax.api import aeroelastic_problem
+    from morphjax.api import equilibrium_problem
 
     case = load_case(AERO)
-    topology, config, params = aeroelastic_problem(case, build_model(case))
+    topology, config, params = equilibrium_problem(case, build_model(case))
     assert config.symmetric is False and config.wake_length == 50.0 and config.trim
     assert float(params.surface.reference_area) == 3.0 and float(params.target_lift) == 2.5 * 200.0
     np.testing.assert_array_equal(build_model(case).sections.axis, 0.4)
     plain = load_case(AERO | {"aero": {}, "flight": AERO["flight"] | {"weight": 0.0}})
-    _, config, params = aeroelastic_problem(plain, build_model(plain))
+    _, config, params = equilibrium_problem(plain, build_model(plain))
     assert config.symmetric is True and config.wake_length is None and not config.trim
     assert float(params.surface.reference_area) == pytest.approx(2 * 4.0 * 1.0, rel=1e-14)
 

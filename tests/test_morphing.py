@@ -128,11 +128,12 @@ def test_invalid_mechanisms_are_refused(bad, key):
 
 def total_potential(case):
     """Strain energy minus the work of the dead tip load at the equilibrium of `case` (J)."""
-    from morphjax.equilibrium import solve_structure
+    from morphjax import equilibrium
     from morphjax.structure.assembly import total_strain_energy
 
     model = build_model(load_case(case))
-    sol = solve_structure(model.topology, model.beam, model.loads, staged=True)
+    sol = equilibrium.solve(model.topology, equilibrium.Config(staged=True),
+                            equilibrium.structural_params(model.beam, model.loads))
     assert bool(sol.status.converged)
     U = float(total_strain_energy(model.topology, model.beam, sol.state))
     return U - float(np.sum(np.asarray(model.loads.force) * np.asarray(sol.state.x)))
@@ -205,13 +206,13 @@ def test_springs_only_work_equals_stored_spring_energy():
 def test_aerodynamics_follow_the_folded_winglet():
     """The lattice sees the morphed geometry: with the outer 4 m of the HALE wing folded up 90 deg (10 m/s)
     the winglet panels carry side force but no lift (their force is horizontal), and the wing lifts less."""
-    from morphjax.api import aeroelastic_problem, solver_options
-    from morphjax.equilibrium import solve_aeroelastic
+    from morphjax.api import equilibrium_problem, solver_options
+    from morphjax import equilibrium
     from morphjax.studies import hale
 
     case = load_case(hale.case(2.0, speed=10.0) | {"fold": [{"node": 12, "angle": 90.0}]})
-    topology, config, params = aeroelastic_problem(case, build_model(case))
-    sol = solve_aeroelastic(topology, config, params, solver_options(case))
+    topology, config, params = equilibrium_problem(case, build_model(case))
+    sol = equilibrium.solve(topology, config, params, solver_options(case))
     assert bool(sol.status.converged)
     force = np.asarray(sol.aero.panel_force)
     d = np.asarray(sol.state.x[16] - sol.state.x[12])
@@ -255,17 +256,18 @@ def test_morphed_hale_wing_tends_to_its_linear_limit(name):
     """Paper section 8 (Fig. 6): the morphed HALE wings; at 1/100 of the dynamic pressure the deflection from
     the unloaded morphed shape equals the linearised response within 2e-4 (measured: 2e-5 and 2e-6; the
     aerodynamic stiffness alone is 0.4% of the response, so a tangent without it fails here)."""
-    from morphjax.api import aeroelastic_problem, solver_options
-    from morphjax.equilibrium import linear_response, solve_aeroelastic
+    from morphjax.api import equilibrium_problem, solver_options
+    from morphjax import equilibrium
+    from morphjax.analysis import linear_response
     from morphjax.studies import hale
     from morphjax.validate import MORPHED_HALE
 
     mechanism, speed = MORPHED_HALE[name]
     case = load_case(hale.case(2.0, speed=speed) | mechanism)
-    topology, config, params = aeroelastic_problem(case, build_model(case))
+    topology, config, params = equilibrium_problem(case, build_model(case))
     small = params._replace(flight=params.flight._replace(density=params.flight.density / 100))
     base, linear = linear_response(topology, config, small, solver_options(case))
-    nonlinear = solve_aeroelastic(topology, config, small, solver_options(case))
+    nonlinear = equilibrium.solve(topology, config, small, solver_options(case))
     assert bool(nonlinear.status.converged)
     tip = topology.tip
     dz_nonlinear, dz_linear = (float(s.x[tip, 2] - base.x[tip, 2]) for s in (nonlinear.state, linear))

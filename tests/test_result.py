@@ -2,6 +2,9 @@
 of the result is a `case_function` output with the same value, the actuation energy only when asked for, and
 one compilation per case family."""
 
+import json
+import pickle
+
 import jax
 import numpy as np
 import pytest
@@ -47,6 +50,26 @@ def test_every_number_of_the_result_is_a_case_function_output(results):
     scale = np.abs(expected)
     bad = [(p, a, b) for p, a, b, s in zip(paths, y, expected, scale) if not abs(a - b) <= 1e-10 * s + 1e-13]
     assert not bad, bad[:10]
+
+
+def test_the_result_is_the_dictionary_with_attribute_access(results):
+    """`solve_case` returns the DESIGN.md section 5 dictionary itself (JSON writes and reads it back equal, it
+    pickles), and attribute access besides: numbers as they are, lists of numbers as NumPy arrays, tables as
+    lists of results, text as text; a missing key is an AttributeError naming it."""
+    r = results[1]
+    assert isinstance(r, dict) and json.loads(json.dumps(r)) == r and pickle.loads(pickle.dumps(r)) == r
+    assert r.tip.twist == r["tip"]["twist"] and r.aero.CL == r["aero"]["CL"] and r.converged is True
+    position = r.nodes.position
+    assert isinstance(position, np.ndarray) and position.shape == (len(r["nodes"]["position"]), 3)
+    np.testing.assert_array_equal(position, r["nodes"]["position"])
+    np.testing.assert_array_equal(r.aero.panels.cl, r["aero"]["panels"]["cl"])
+    fold = r.morphing.fold[0]
+    assert fold.moment == r["morphing"]["fold"][0]["moment"] and fold.work == r["morphing"]["fold"][0]["work"]
+    np.testing.assert_array_equal(fold.reaction, r["morphing"]["fold"][0]["reaction"])
+    assert r.warnings == r["warnings"] and r.title == r["title"]
+    assert {"tip", "aero", "morphing"} <= set(dir(r))
+    with pytest.raises(AttributeError, match="no key 'lift'"):
+        r.lift
 
 
 def test_energy_only_when_asked(results):

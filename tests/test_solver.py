@@ -7,14 +7,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from morphjax import implicit, solver
-from morphjax.api import aeroelastic_problem, solve_case, solver_options
+from morphjax import equilibrium, implicit, solver
+from morphjax.api import equilibrium_problem, solve_case, solver_options
 from morphjax.case import load_case
-from morphjax.equilibrium import (initial_state, solve_aeroelastic, solve_structure, structural_residual,
-                                  StructureParams)
+from morphjax.equilibrium import Config, initial_state, residual, structural_params
 from morphjax.model import build_model
 from morphjax.sensitivity import case_function, value_and_jacobian
-from morphjax.structure.assembly import element_stiffness
+
 from morphjax.studies import hale
 from morphjax.sweep import sweep
 
@@ -48,12 +47,12 @@ def default_case(alpha=2.0, ea=1e9, weight=0.0, **extra):
 
 def problem(c):
     case = load_case(c)
-    return (*aeroelastic_problem(case, build_model(case)), solver_options(case))
+    return (*equilibrium_problem(case, build_model(case)), solver_options(case))
 
 
 def solve(c, start=None):
     topology, config, params, options = problem(c)
-    sol = solve_aeroelastic(topology, config, params, options, start)
+    sol = equilibrium.solve(topology, config, params, options, start)
     assert bool(sol.status.converged), sol.status
     return sol
 
@@ -97,9 +96,9 @@ def test_the_morphed_start_is_the_unloaded_equilibrium():
     residual at the full morphing level, and not the undeformed wing."""
     case = load_case({k: v for k, v in MORPHED.items() if k != "flight"})
     model = build_model(case)
-    params = StructureParams(model.beam, element_stiffness(model.beam), model.loads)
-    state = initial_state(model.topology, model.beam, True)
-    r, _, _ = jax.jit(structural_residual, static_argnums=(0, 1))(model.topology, True, state, params, 0.0)
+    params, config = structural_params(model.beam, model.loads), Config(staged=True)
+    state = initial_state(model.topology, config, params)
+    r, _, _ = jax.jit(residual, static_argnums=(0, 1))(model.topology, config, state, params, 0.0)
     assert float(jnp.max(jnp.abs(r))) <= 1e-9 * float(jnp.max(model.beam.C))
     assert float(jnp.max(jnp.abs(state.x - model.beam.x0))) > 0.5
 
@@ -220,7 +219,8 @@ def test_reused_chain_factors_give_central_difference_gradients():
     def tip(x, linear_solver="auto"):  # x: (stiffness scale, force scale)
         beam = model.beam._replace(C=x[0] * model.beam.C)
         loads = model.loads._replace(force=x[1] * model.loads.force)
-        sol = solve_structure(model.topology, beam, loads, solver.Options(linear_solver=linear_solver))
+        sol = equilibrium.solve(model.topology, Config(), structural_params(beam, loads),
+                                solver.Options(linear_solver=linear_solver))
         return jnp.concatenate([sol.state.x[-1], sol.state.R[-1, :, 1]])
 
     points = np.array([[1.0, 1.0], [1.0, 1.5]])

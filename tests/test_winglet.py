@@ -139,7 +139,7 @@ def test_work_equals_potential_energy_change_on_a_conservative_path():
 def winglet_potential(case):
     """U - F . u at the equilibrium of a structural case with dead loads."""
     from morphjax.case import load_case
-    from morphjax.equilibrium import solve_structure
+    from morphjax import equilibrium
     from morphjax.model import build_model
     from morphjax.morphing import beam_with
     from morphjax.api import case_angles, solver_options
@@ -147,7 +147,8 @@ def winglet_potential(case):
 
     c = load_case(case)
     model = build_model(c)
-    sol = solve_structure(model.topology, model.beam, model.loads, solver_options(c), True)
+    sol = equilibrium.solve(model.topology, equilibrium.Config(staged=True),
+                            equilibrium.structural_params(model.beam, model.loads), solver_options(c))
     beam = beam_with(model.beam, model.mechanisms, case_angles(c))
     u = float(total_strain_energy(model.topology, beam, sol.state))
     return u - float(np.sum(np.asarray(model.loads.force) * np.asarray(sol.state.x - model.beam.x0)))
