@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from morphjax.rotations import exp_so3, log_so3, skew
+from morphjax.rotations import exp_so3, inverse_left_jacobian, inverse_left_jacobian_coefficients, log_so3, skew
 from morphjax.structure.assembly import total_strain_energy
 
 __all__ = [
@@ -75,32 +75,32 @@ def gauss_levels(points):
 # --- fold hinges (paper section 7.1) ---------------------------------------------------------------
 
 
-def _spin(v):
-    """exp_so3 to second order at v = 0 (exact first and second derivatives there)."""
-    k = skew(v)
-    return jnp.eye(3) + k + 0.5 * k @ k
-
-
-def _constraint(dq, xm, xs, Rm, Rs, Rf):
-    """Hinge constraint (6,) after increments dq = (du_m, dtheta_m, du_s, dtheta_s): the collocated nodes share
-    their position, and the slave's rotation relative to the master is the fold (eqs. 20-21):
-    c = [x_s - x_m, log(Rf^T R_m^T R_s)], Rf the fold rotation about the undeformed chord."""
-    Rm = _spin(dq[3:6]) @ Rm
-    Rs = _spin(dq[9:12]) @ Rs
-    return jnp.concatenate([xs + dq[6:9] - xm - dq[0:3], log_so3(Rf.T @ Rm.T @ Rs)])
-
-
 def _hinge_terms(xm, xs, Rm, Rs, Rf, mu):
-    """c (6,), its Jacobian G (6, 12) and the constraint stiffness H = d(G^T mu)/dq (12, 12) by jacfwd."""
-    zero = jnp.zeros(12)
-
-    def jacobian_after(dp):
-        return jax.jacfwd(_constraint)(zero, xm + dp[0:3], xs + dp[6:9], _spin(dp[3:6]) @ Rm,
-                                       _spin(dp[9:12]) @ Rs, Rf)
-
-    G = jacobian_after(zero)
-    H = jax.jacfwd(lambda dp: jacobian_after(dp).T @ mu)(zero)
-    return _constraint(zero, xm, xs, Rm, Rs, Rf), G, H
+    """Hinge constraint c (6,), its Jacobian G (6, 12) and the constraint stiffness H = d(G^T mu)/dq (12, 12)
+    in the increments dq = (du_m, dtheta_m, du_s, dtheta_s) (rotations as left increments R <- exp(dtheta) R).
+    The collocated nodes share their position, and the slave's rotation relative to the master is the fold
+    (eqs. 20-21): c = [x_s - x_m, phi], phi = log(A R_s), A = Rf^T R_m^T, Rf the fold rotation about the
+    undeformed chord. A left increment turns A R_s into exp(A (dtheta_s - dtheta_m)) A R_s, so
+    dphi = B (dtheta_s - dtheta_m) with B = J_l^-1(phi) A (`inverse_left_jacobian`:
+    I - [phi]/2 + c [phi]^2). G^T mu puts
+    -v, +v on the master's and the slave's rotations, v = A^T w, w = J_l^-T(phi) mu_r; H is the derivative of
+    v with the increments: through A^T (dv = -[v] dtheta_m) and through phi (dv = A^T (dw/dphi) dphi)."""
+    A = Rf.T @ Rm.T
+    phi = log_so3(A @ Rs)
+    B = inverse_left_jacobian(phi) @ A
+    c, dc = inverse_left_jacobian_coefficients(phi @ phi)
+    eye, zero = jnp.eye(3), jnp.zeros((3, 3))
+    G = jnp.block([[-eye, zero, eye, zero], [zero, -B, zero, B]])
+    m = mu[3:]
+    pp = jnp.cross(phi, jnp.cross(phi, m))  # [phi]^2 m
+    w = m + 0.5 * jnp.cross(phi, m) + c * pp  # J_l^-T m
+    dw = (-0.5 * skew(m) + c * ((phi @ m) * eye + jnp.outer(phi, m) - 2.0 * jnp.outer(m, phi))
+          + 2.0 * dc * jnp.outer(pp, phi))
+    v = A.T @ w
+    C = A.T @ dw @ B  # dv / dtheta_s
+    dv_m, dv_s = -skew(v) - C, C
+    H = jnp.zeros((12, 12)).at[3:6, 3:6].set(-dv_m).at[3:6, 9:12].set(-dv_s).at[9:12, 3:6].set(dv_m)
+    return jnp.concatenate([xs - xm, phi]), G, H.at[9:12, 9:12].set(dv_s)
 
 
 def hinge_system(topology, beam, state):

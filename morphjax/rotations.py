@@ -7,7 +7,8 @@ pattern: the singular branch is never evaluated with an argument that makes its 
 
 import jax.numpy as jnp
 
-__all__ = ["exp_so3", "log_so3", "rotation_about", "skew", "unskew"]
+__all__ = ["exp_so3", "inverse_left_jacobian", "inverse_left_jacobian_coefficients", "log_so3", "rotation_about",
+           "skew", "unskew"]
 
 _SMALL = 1e-4  # below this angle (rad) the Taylor series are exact to float64 round-off
 _AT_PI = 1e-13  # sin t below this: the angle is pi to round-off, the sign of axial(R) is noise
@@ -78,6 +79,30 @@ def log_so3(r):
     n = column / norm[..., None]
     sign = jnp.where((jnp.sum(n * w, axis=-1) < 0.0) & (s2 > _AT_PI**2), -1.0, 1.0)
     return jnp.where(near_pi[..., None], (sign * t)[..., None] * n, f[..., None] * w)
+
+
+def inverse_left_jacobian_coefficients(x):
+    """c(x) = (1 - (t/2) cot(t/2)) / t^2 and dc/dx at x = t^2: the [theta]^2 coefficient of the inverse left
+    Jacobian of SO(3), J^-1(theta) = I - [theta]/2 + c [theta]^2. Series below t = 0.1 (Bernoulli numbers;
+    relative truncation error below 1e-16 there), double-`where` safe at zero."""
+    small = x < 1e-2
+    xs = jnp.where(small, 1.0, x)
+    t = jnp.sqrt(xs)
+    h = 0.5 * t / jnp.tan(0.5 * t)  # (t/2) cot(t/2)
+    dh = 0.5 / jnp.tan(0.5 * t) - 0.25 * t / jnp.sin(0.5 * t) ** 2  # dh/dt
+    c = (1.0 - h) / xs
+    dc = (-dh / xs - 2.0 * (1.0 - h) / (xs * t)) / (2.0 * t)
+    c_series = 1.0 / 12.0 + x * (1.0 / 720.0 + x * (1.0 / 30240.0 + x * (1.0 / 1209600.0 + x / 47900160.0)))
+    dc_series = 1.0 / 720.0 + x * (2.0 / 30240.0 + x * (3.0 / 1209600.0 + x * 4.0 / 47900160.0))
+    return jnp.where(small, c_series, c), jnp.where(small, dc_series, dc)
+
+
+def inverse_left_jacobian(v):
+    """J_l^-1(v) of SO(3): log(exp(w) exp(v)) = v + J_l^-1(v) w + O(w^2) (a left increment w of the rotation
+    exp(v) changes its rotation vector by J_l^-1 w): I - [v]/2 + c [v]^2
+    (`inverse_left_jacobian_coefficients`); singular at an angle of 2 pi. v: (3,)."""
+    k = skew(v)
+    return jnp.eye(3, dtype=k.dtype) - 0.5 * k + inverse_left_jacobian_coefficients(v @ v)[0] * (k @ k)
 
 
 def rotation_about(axis, angle):

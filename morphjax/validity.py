@@ -11,7 +11,7 @@ import numpy as np
 from morphjax.aero.weissinger import MACH_WARN
 from morphjax.structure.assembly import section_loads
 
-__all__ = ["CL_LIMIT", "STRAIN_LIMIT", "mach_warning", "model_warnings", "result_warnings", "section_strains"]
+__all__ = ["CL_LIMIT", "STRAIN_LIMIT", "mach_warning", "model_warnings", "section_strains"]
 
 STRAIN_LIMIT = 0.03  # axial or shear strain of the linear local element (paper eq. 1: small strains)
 CL_LIMIT = 1.0  # |section cl| of the attached-flow polar cd = C1 + C2 cl^2 ([aero] viscous; paper eq. 13)
@@ -56,12 +56,3 @@ def model_warnings(topology, beam, state, panel_cl=None, mach=None):
     if mach is not None and mach_warning(mach):
         out.append(mach_warning(mach))
     return out
-
-
-def result_warnings(case, model, solution):
-    """`model_warnings` of a solved case (`api.solve_case`)."""
-    from morphjax.api import flight_condition
-
-    aero = getattr(solution, "aero", None)
-    mach = None if case.flight is None else float(flight_condition(case).mach)
-    return model_warnings(model.topology, model.beam, solution.state, None if aero is None else aero.panel_cl, mach)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from morphjax.rotations import exp_so3, log_so3, skew, unskew
+from morphjax.rotations import exp_so3, inverse_left_jacobian, log_so3, skew, unskew
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-5, 1e-3, 0.5, 2.0, 3.0])
@@ -91,3 +91,19 @@ def test_log_gradient_near_pi(angle):
     np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-8)
     at_pi = jax.jacfwd(lambda u: log_so3(exp_so3(u)))(jnp.asarray(np.pi * _axis(5)))
     assert np.all(np.isfinite(at_pi))
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 9e-5, 1.1e-4, 0.5, 2.0, 3.0])
+def test_inverse_left_jacobian_is_the_derivative_of_log_under_a_left_increment(angle):
+    """d/dw log(exp(w) exp(v)) at w = 0 (central differences of scipy's rotations, step 1e-6) equals
+    J_l^-1(v) to 1e-8, on both sides of the series switch at 1e-4 rad; J_l^-1(0) = I."""
+    rng = np.random.default_rng(1)
+    axis = rng.normal(size=3)
+    v = angle * axis / np.linalg.norm(axis)
+    R = Rotation.from_rotvec(v)
+    h = 1e-6
+    fd = np.stack([(Rotation.from_rotvec(h * e) * R).as_rotvec() - (Rotation.from_rotvec(-h * e) * R).as_rotvec()
+                   for e in np.eye(3)], axis=1) / (2 * h)
+    np.testing.assert_allclose(inverse_left_jacobian(jnp.asarray(v)), fd, atol=1e-8)
+    if angle == 0.0:
+        np.testing.assert_array_equal(inverse_left_jacobian(jnp.asarray(v)), np.eye(3))

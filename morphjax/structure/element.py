@@ -22,7 +22,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from morphjax.rotations import log_so3, skew
+from morphjax.rotations import inverse_left_jacobian_coefficients, log_so3, skew
 
 __all__ = [
     "force_and_tangent", "internal_force", "local_deformation", "local_stiffness", "rigid_frame", "strain_energy",
@@ -98,22 +98,6 @@ def internal_force(x1, x2, R1, R2, T0, l0, K):
     return jax.grad(_perturbed_energy)(jnp.zeros(12), x1, x2, R1, R2, T0, l0, K)
 
 
-def _jinv_coefficients(x):
-    """c(x) = (1 - (t/2) cot(t/2)) / t^2 and dc/dx at x = t^2: the [theta]^2 coefficient of the inverse left
-    Jacobian of SO(3), J^-1(theta) = I - [theta]/2 + c [theta]^2. Series below t = 0.1 (Bernoulli numbers;
-    relative truncation error below 1e-16 there), double-`where` safe at zero."""
-    small = x < 1e-2
-    xs = jnp.where(small, 1.0, x)
-    t = jnp.sqrt(xs)
-    h = 0.5 * t / jnp.tan(0.5 * t)  # (t/2) cot(t/2)
-    dh = 0.5 / jnp.tan(0.5 * t) - 0.25 * t / jnp.sin(0.5 * t) ** 2  # dh/dt
-    c = (1.0 - h) / xs
-    dc = (-dh / xs - 2.0 * (1.0 - h) / (xs * t)) / (2.0 * t)
-    c_series = 1.0 / 12.0 + x * (1.0 / 720.0 + x * (1.0 / 30240.0 + x * (1.0 / 1209600.0 + x / 47900160.0)))
-    dc_series = 1.0 / 720.0 + x * (2.0 / 30240.0 + x * (3.0 / 1209600.0 + x * 4.0 / 47900160.0))
-    return jnp.where(small, c_series, c), jnp.where(small, dc_series, dc)
-
-
 def _outer(a, b):
     return a[:, None] * b[None, :]
 
@@ -162,7 +146,7 @@ def force_and_tangent(x1, x2, R1, R2, T0, l0, K):
 
     def jinv(th):
         k = skew(th)
-        cc, dcc = _jinv_coefficients(th @ th)
+        cc, dcc = inverse_left_jacobian_coefficients(th @ th)
         return eye - 0.5 * k + cc * (k @ k), cc, dcc
 
     J1, c1, dc1 = jinv(th1)
