@@ -33,7 +33,7 @@ import oas_model
 import oas_timing
 from morphjax import sweep
 from morphjax.sensitivity import case_function, value_and_jacobian
-from morphjax.solver import lanes
+from morphjax.lanes import lanes
 from morphjax.sweep import sharded
 from oas_wing import tube_for_axial
 
@@ -151,7 +151,7 @@ def markdown(report):
     sweeps = report["vmapped_sweep"]
     lines += ["\n## vmapped sweeps\n",
               "Random flight points (speed 15-30 m/s, alpha 1-3 deg), sharded over the devices; `lanes`: points "
-              "iterated at once per device (`solver.lanes`, refilled as points finish); beside it a Python loop "
+              "iterated at once per device (`lanes.lanes`, refilled as points finish); beside it a Python loop "
               "of single solves of the same points:\n",
               "| batch | devices | lanes | compile (s) | batch (ms) | per point (ms) | loop, per point (ms) | "
               "loop / sweep | per Newton iteration (ms) | all converged |",

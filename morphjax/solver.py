@@ -11,8 +11,8 @@ tangent, a tangent whose determinant changed sign) is halved and retried; a step
 iterations lets the next one grow. A warm start (`solve`'s start, a nearby equilibrium) takes one step to
 lam = 1 from it, and starts again cold when that step fails or its tangent's determinant has another sign than
 the unloaded problem's (another equilibrium branch). The loop is flat (one turn, one Newton iteration;
-`_iteration`), and under `jax.vmap` a queue (`_queue`) iterates a few points at a time and refills the lane of
-a point that is done, so points with short and long paths share a batch at the cost of their own paths.
+`_iteration`), and under `jax.vmap` a queue (`lanes.queue`) iterates a few points at a time and refills the lane
+of a point that is done, so points with short and long paths share a batch at the cost of their own paths.
 
 Each iteration factors J once (`morphjax.linear`): dense LU with partial pivoting, or, for a chain Jacobian
 (a clamped chain of beam elements without hinges, which the caller knows from the topology:
@@ -30,9 +30,9 @@ import jax
 import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
 
-from morphjax import linear
+from morphjax import lanes, linear
 
-__all__ = ["ConvergenceError", "Options", "Status", "lanes", "linear_kind", "require_float64", "solve"]
+__all__ = ["ConvergenceError", "Options", "Status", "linear_kind", "require_float64", "solve"]
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ def linear_kind(options):
 class _Carry(NamedTuple):
     """The solver's loop state. One turn of the loop is one Newton iteration; a continuation step ends (and
     the next begins) inside the loop, so the loop is flat: under `jax.vmap` a point that needs many steps
-    does not hold the others' Newton iterations back, and `_queue` can refill a finished point's lane."""
+    does not hold the others' Newton iterations back, and `lanes.queue` can refill a finished point's lane."""
 
     state: object  # the Newton iterate
     base: object  # the state at the last converged load level
@@ -205,56 +205,12 @@ def _loop(step, options, template, state0, params, length, *start):
     return _outcome(c)
 
 
-def lanes(n):
-    """Points iterated at once when `solve` runs under `jax.vmap` over n points (`_queue`): all n on an
-    accelerator, where a batched iteration costs little more than a single one; one on a CPU, where a batched
-    iteration costs more per point than a single one (XLA:CPU runs batched LU factorisations and products
-    point after point, with less efficient loops; measured on 2 cores, 32 flight points: 19 ms per point with
-    1 lane, 24 with 2, 28 with 8), so the queue solves the points one after the other inside the compiled
-    program and the parallelism comes from sharding the batch across devices (`morphjax.sweep`)."""
-    return n if jax.default_backend() != "cpu" else 1
-
-
-def _queue(step, options, template, n, batched, state0, params, length, *start):
-    """`solve` over n points (the `jax.vmap` rule): k = `lanes`(n) lanes iterate in lockstep; when a lane's
-    point has finished (converged or given up), its outcome is stored and the lane takes the next point.
-
-    A batched `while_loop` runs until its slowest point is done, every lane computing meanwhile, so n points
-    whose Newton paths differ (1 to 3 continuation steps, 6 to 50 iterations) cost n times the longest path;
-    the queue costs about the sum of the paths (divided among k lanes), with the same result for every point."""
-    k = lanes(n)
-    if k >= n:
-        full = jax.tree_util.tree_map(lambda a, b: a if b else jnp.broadcast_to(a, (n,) + jnp.shape(a)),
-                                      (state0, params, length, *start), tuple(batched))
-        out = jax.vmap(partial(_loop, step, options, template))(*full)
-        return out, jax.tree_util.tree_map(lambda _: True, out)
-
-    def at(i, tree, flags):  # point i of the batched leaves; the others are shared
-        return jax.tree_util.tree_map(lambda a, b: a[i] if b else a, tree, flags)
-
+def _batched(step, options, template, n, batched, state0, params, length, *start):
+    """`solve` over n points (the `jax.vmap` rule): the loop of every point through `lanes.queue`, each
+    point on its own path and with its own result."""
     b_state, b_params, b_length, *b_start = batched
-    begin = jax.vmap(lambda i: _init(options, template, at(i, state0, b_state), *at(i, start, tuple(b_start))))
-    lane_step = jax.vmap(lambda c, i: step(c, at(i, params, b_params), at(i, length, b_length)))
-    running = jax.vmap(partial(_running, options))
-    select = jax.vmap(_select)
-    shapes = jax.eval_shape(lambda: jax.vmap(_outcome)(begin(jnp.arange(n))))
-    out = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
-
-    def body(q):
-        c, point, active, next_point, out = q
-        c = select(running(c), lane_step(c, point), c)  # (per lane: rows of c, point)
-        finished = active & ~running(c)
-        out = jax.tree_util.tree_map(lambda o, r: o.at[jnp.where(finished, point, n)].set(r, mode="drop"),
-                                     out, jax.vmap(_outcome)(c))
-        new = next_point + jnp.cumsum(finished) - 1
-        take = finished & (new < n)
-        point = jnp.where(take, new, point)
-        c = select(take, begin(point), c)
-        return c, point, (active & ~finished) | take, next_point + jnp.sum(take), out
-
-    point = jnp.arange(k)
-    init = (begin(point), point, jnp.ones(k, bool), jnp.array(k), out)
-    out = jax.lax.while_loop(lambda q: jnp.any(q[2]), body, init)[-1]
+    out = lanes.queue(partial(_init, options, template), step, partial(_running, options), _outcome, n,
+                      (state0, *start), (b_state, *b_start), (params, length), (b_params, b_length))
     return out, jax.tree_util.tree_map(lambda _: True, out)
 
 
@@ -282,7 +238,7 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
     iterate before it, |z - z_k|_inf <= tolerance max(length, 1). For `implicit.root`. Zeros when no step
     converged.
 
-    Under `jax.vmap` the points go through `_queue`: each keeps its own path and its own result. The result
+    Under `jax.vmap` the points go through `lanes.queue`: each keeps its own path and its own result. The result
     carries no derivative (the inputs are `stop_gradient`ed; `implicit.root` differentiates the converged
     state). Raises RuntimeError without float64 (`require_float64`)."""
     require_float64()
@@ -294,7 +250,7 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
     kind = linear_kind(options)
     template = jax.eval_shape(lambda s, p: linear.factor(residual(s, p, zero)[1], kind)[0], *args[:2])
     run = custom_vmap(partial(_loop, step, options, template))
-    run.def_vmap(partial(_queue, step, options, template))
+    run.def_vmap(partial(_batched, step, options, template))
     if start is not None:
         if sign is None:
             sign = linear.factor(residual(args[0], args[1], zero)[1], kind)[1]

@@ -3,8 +3,8 @@ this process's devices with `jax.shard_map`, split over several processes (`jax.
 the host with a progress bar and a checkpoint file.
 
 A point's function is any pure function of one point, typically `case_function(..., with_status=True)`;
-under `jax.vmap` each point keeps its own Newton and continuation path (the solver's queue, `solver._queue`,
-iterates `solver.lanes(n)` points at a time and gives a finished point's lane to the next one), so a point
+under `jax.vmap` each point keeps its own Newton and continuation path (the solver's queue, `lanes.queue`,
+iterates `lanes.lanes(n)` points at a time and gives a finished point's lane to the next one), so a point
 that fails (diverges, cannot be trimmed) is reported by its own status and leaves the others untouched, and
 a few points with long paths do not make the whole batch wait.
 

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from morphjax import lanes as lane_queue
 from morphjax import cli, solver
 from morphjax.case import CaseError, load_case, to_toml
 from morphjax.sensitivity import case_function, case_value, value_and_jacobian, with_values
@@ -205,10 +206,10 @@ def cubic(x, load, lam):
 
 @pytest.mark.parametrize("n, lanes", [(2, 2), (11, 3), (11, 1)])
 def test_vmapped_solve_queues_points_and_keeps_each_path(n, lanes, monkeypatch):
-    """Under vmap the solver iterates `solver.lanes(n)` points at once and refills a lane when its point is
+    """Under vmap the solver iterates `lanes.lanes(n)` points at once and refills a lane when its point is
     done (11 points through 3 lanes or through 1; 2 points both at once). Every point's state and status
     equal its own solve's, whatever its neighbours' paths (1 to 7 continuation steps here)."""
-    monkeypatch.setattr(solver, "lanes", lambda m: min(m, lanes))
+    monkeypatch.setattr(lane_queue, "lanes", lambda m: min(m, lanes))
     options = solver.Options(max_iterations=8)
     loads = jnp.logspace(-2, 3, n)
 

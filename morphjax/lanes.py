@@ -1,0 +1,67 @@
+"""Batched while loops as a lane queue: `jax.vmap` of a while loop runs until its slowest point is done, every
+point computing meanwhile, so n points whose loops take different numbers of turns (a Newton solve: 1 to 3
+continuation steps, 6 to 50 iterations) cost n times the longest. The queue iterates k = `lanes`(n) points
+in lockstep and gives a finished point's lane to the next point: about the sum of the loops (divided among k
+lanes), with the same result for every point. Generic: it knows the loop only by its four functions."""
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["lanes", "queue"]
+
+
+def lanes(n):
+    """Points iterated at once when a loop runs under `jax.vmap` over n points (`queue`): all n on an
+    accelerator, where a batched iteration costs little more than a single one; one on a CPU, where a batched
+    iteration costs more per point than a single one (XLA:CPU runs batched LU factorisations and products
+    point after point, with less efficient loops; measured on 2 cores, 32 flight points: 19 ms per point with
+    1 lane, 24 with 2, 28 with 8), so the queue solves the points one after the other inside the compiled
+    program and the parallelism comes from sharding the batch across devices (`morphjax.sweep`)."""
+    return n if jax.default_backend() != "cpu" else 1
+
+
+def _select(pred, a, b):
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
+
+
+def _point(i, tree, flags):
+    """Point i of the batched leaves of `tree` (flags: a bool per leaf); the others are shared."""
+    return jax.tree_util.tree_map(lambda a, b: a[i] if b else a, tree, flags)
+
+
+def queue(init, step, running, outcome, n, init_args, init_batched, step_args, step_batched):
+    """outcome(c) of the loop `c = init(*init_args); while running(c): c = step(c, *step_args)` for each of n
+    points, as `jax.vmap` would give it: the leaves of init_args and step_args flagged in init_batched and
+    step_batched (trees of bools like them) have the points on their leading axis, the others are shared.
+    Returns the outcomes with the points on the leading axis."""
+    k = lanes(n)
+    if k >= n:
+        def whole(init_args, step_args):
+            return outcome(jax.lax.while_loop(running, lambda c: step(c, *step_args), init(*init_args)))
+
+        full = jax.tree_util.tree_map(lambda a, b: a if b else jnp.broadcast_to(a, (n,) + jnp.shape(a)),
+                                      (init_args, step_args), (init_batched, step_batched))
+        return jax.vmap(whole)(*full)
+
+    begin = jax.vmap(lambda i: init(*_point(i, init_args, init_batched)))
+    lane_step = jax.vmap(lambda c, i: step(c, *_point(i, step_args, step_batched)))
+    lane_running = jax.vmap(running)
+    select = jax.vmap(_select)
+    shapes = jax.eval_shape(lambda: jax.vmap(outcome)(begin(jnp.arange(n))))
+    out = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+
+    def body(q):
+        c, point, active, next_point, out = q
+        c = select(lane_running(c), lane_step(c, point), c)  # (per lane: rows of c, point)
+        finished = active & ~lane_running(c)
+        out = jax.tree_util.tree_map(lambda o, r: o.at[jnp.where(finished, point, n)].set(r, mode="drop"),
+                                     out, jax.vmap(outcome)(c))
+        new = next_point + jnp.cumsum(finished) - 1
+        take = finished & (new < n)
+        point = jnp.where(take, new, point)
+        c = select(take, begin(point), c)
+        return c, point, (active & ~finished) | take, next_point + jnp.sum(take), out
+
+    point = jnp.arange(k)
+    init_queue = (begin(point), point, jnp.ones(k, bool), jnp.array(k), out)
+    return jax.lax.while_loop(lambda q: jnp.any(q[2]), body, init_queue)[-1]
