@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from morphjax import compiler
+
 __all__ = ["main"]  # the command; its subcommands are the *_command functions
 
 
@@ -214,6 +216,7 @@ def main(argv=None):
     # systems) go through SciPy's OpenBLAS, loaded at the first of them, i.e. after this line; threading such
     # small systems only costs on a loaded machine (README, "Threads")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    compiler.fast_compile()  # XLA:CPU's faster-compiling emitters for this process, before JAX's backend starts
     parser = argparse.ArgumentParser(prog="morphjax", description=__doc__)
     parser.add_argument("--no-cache", action="store_true",
                         help="do not use JAX's persistent compilation cache (default: on, in MORPHJAX_CACHE or "

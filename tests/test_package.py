@@ -1,6 +1,7 @@
 """The package as a library: importing it changes nothing of the host process but JAX's float64 switch, a solve
-without float64 says which setting to turn back on, the `morphjax` command runs with one OpenBLAS thread; every
-module declares its public names (`__all__`) and no module imports itself back through others."""
+without float64 says which setting to turn back on, the `morphjax` command runs with one OpenBLAS thread and
+XLA:CPU's faster-compiling emitters; every module declares its public names (`__all__`) and no module imports
+itself back through others."""
 
 import ast
 import json
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from morphjax import compiler
 from morphjax.case import to_toml
 from morphjax.studies import beams
 
@@ -80,12 +82,14 @@ def test_a_solve_without_float64_names_the_setting():
 
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="one core: OpenBLAS has one thread anyway")
-def test_the_command_runs_with_one_blas_thread(tmp_path):
+def test_the_command_runs_with_one_blas_thread_and_the_fast_compiling_emitters(tmp_path):
     """After a solve, SciPy's OpenBLAS (JAX's CPU LAPACK) has one thread in the `morphjax` command's process
-    and more in a library process of the same environment (so the test can tell)."""
+    and more in a library process of the same environment (so the test can tell); the command's XLA_FLAGS ask
+    for XLA:CPU's faster-compiling emitters (`compiler.FLAG`, which XLA knew: it aborts on a flag it does not
+    know), the library's do not."""
     (tmp_path / "small.toml").write_text(to_toml(SMALL))
     script = """
-        import ctypes, sys
+        import ctypes, os, sys
         if sys.argv[1] == "cli":
             from morphjax import cli
             assert cli.main(["solve", sys.argv[2]]) == 0
@@ -93,10 +97,34 @@ def test_the_command_runs_with_one_blas_thread(tmp_path):
             import morphjax
             assert morphjax.solve_case(morphjax.load_case(sys.argv[2]))["converged"]
         lib = next(line.split()[-1] for line in open("/proc/self/maps") if "libscipy_openblas" in line)
+        print("flags", repr(os.environ.get("XLA_FLAGS", "")))
         print("threads", ctypes.CDLL(lib).scipy_openblas_get_num_threads())
         """
-    threads = {mode: int(run(script, mode, str(tmp_path / "small.toml")).split()[-1]) for mode in ("cli", "library")}
+    out = {mode: run(script, mode, str(tmp_path / "small.toml")).splitlines()[-2:] for mode in ("cli", "library")}
+    threads = {mode: int(lines[1].split()[-1]) for mode, lines in out.items()}
     assert threads["cli"] == 1 and threads["library"] > 1, threads
+    assert compiler.FLAG in out["cli"][0] and compiler.FLAG not in out["library"][0], out
+
+
+def test_fast_compile_sets_the_flag_before_the_backend_starts_and_warns_after():
+    """`compiler.fast_compile()` adds its flag to XLA_FLAGS once (kept with the flags already there) and says
+    True; once JAX's backend has started it changes nothing, says False and warns why."""
+    out = run("""
+        import os, warnings
+        os.environ["XLA_FLAGS"] = "--xla_cpu_enable_fast_math=false"
+        from morphjax import compiler
+        assert compiler.fast_compile() and compiler.fast_compile()
+        print(os.environ["XLA_FLAGS"])
+        import jax.numpy as jnp
+        jnp.ones(2).block_until_ready()
+        os.environ["XLA_FLAGS"] = ""
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            print(compiler.fast_compile(), repr(os.environ["XLA_FLAGS"]), str(caught[0].message))
+        """)
+    flags, late = out.splitlines()
+    assert flags == "--xla_cpu_enable_fast_math=false " + compiler.FLAG
+    assert late.startswith("False '' fast_compile: JAX's backend has already started"), late
 
 
 def module_imports(name):
