@@ -25,9 +25,7 @@ def divergence_dynamic_pressure(topology, config, params):
     n = 6 * topology.n_nodes
     _, k = internal_forces(topology, params.beam, params.stiffness, state)
     unit = params.flight._replace(alpha=jnp.zeros(()), density=2.0 / params.flight.speed**2)
-    _, stiff = aero.solve_aero_with_stiffness(state.x, state.R, params.surface, unit, symmetric=config.symmetric,
-                                              wake_length=config.wake_length, strip=config.strip,
-                                              induced_drag_load=config.induced_drag_load)
+    _, stiff = aero.solve_aero_with_stiffness(state.x, state.R, params.surface, unit, **config.aero_settings())
     a = stiff.dq.reshape(n, n)[free][:, free]
     mu = jnp.linalg.eigvals(jnp.linalg.solve(k[free][:, free], a))
     real = (jnp.abs(mu.imag) <= 1e-9 * jnp.abs(mu)) & (mu.real > 0)

@@ -44,6 +44,11 @@ class Config:
     staged: bool = False
     induced_drag_load: bool = True
 
+    def aero_settings(self):
+        """The keywords of `aero.solve_aero` (and its stiffness) that this configuration fixes."""
+        return dict(symmetric=self.symmetric, wake_length=self.wake_length, strip=self.strip,
+                    induced_drag_load=self.induced_drag_load)
+
 
 class Params(NamedTuple):
     """Traced numbers of an equilibrium problem: the beam, its local element stiffness (n_el, 6, 6) from
@@ -189,11 +194,6 @@ def lift_direction(alpha):
     return jnp.stack([-s, 0.0 * s, c]), jnp.stack([-c, 0.0 * s, -s])
 
 
-def _aero_settings(config):
-    return dict(symmetric=config.symmetric, wake_length=config.wake_length, strip=config.strip,
-                induced_drag_load=config.induced_drag_load)
-
-
 def residual(topology, config, state, params, lam, tangent=True):
     """(r, J, scale) over [free dofs, fold multipliers (, alpha when trimmed)] of
     f_int(p) - f_a(p, lam q, alpha) - lam f_ext = 0 (paper eqs. 5 and 15, f_a = 0 without a surface), and
@@ -217,10 +217,10 @@ def residual(topology, config, state, params, lam, tangent=True):
     flight = flight_at(config, params, state, lam)
     if tangent:
         res, stiff = aero.solve_aero_with_stiffness(state.x, state.R, params.surface, flight,
-                                                    **_aero_settings(config))
+                                                    **config.aero_settings())
         k_a = stiff.dq.reshape(n, n)
     else:
-        res, k_a = aero.solve_aero(state.x, state.R, params.surface, flight, **_aero_settings(config)), 0.0
+        res, k_a = aero.solve_aero(state.x, state.R, params.surface, flight, **config.aero_settings()), 0.0
     f_a = jnp.concatenate([res.force, res.moment], -1).reshape(-1)
     r, J = constrained_system(topology, beam, state, f_int - f_a - lam * f_ext, k_int - k_a - lam * k_ext)
     scale = jnp.linalg.norm(f_int[free]) + jnp.linalg.norm(f_a[free]) + jnp.linalg.norm(lam * f_ext[free])
@@ -283,6 +283,6 @@ def solve(topology, config, params, options=solver.Options(), start=None):
     if not config.trim:
         state = state._replace(alpha=jnp.asarray(params.flight.alpha, dtype=float))
     result = aero.solve_aero(state.x, state.R, params.surface, flight_at(config, params, state, lam),
-                             **_aero_settings(config))
+                             **config.aero_settings())
     loads = jnp.concatenate([result.force, result.moment], -1) + lam * f_ext.reshape(-1, 6)
     return Solution(state, status, root_reaction(state.x, loads), result)
