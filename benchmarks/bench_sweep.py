@@ -2,12 +2,13 @@
 deg at random), `morphjax.sweep` in chunks of 32 points with 1 process (also pinned to one core, `taskset`),
 with 2 processes (`jax.distributed` on localhost, one device each; as a user starts them, so `initialize`
 gives each its share of the cores, and with `pin=False`), and with 2 forced host devices in one process
-(`sweep.host_devices(2)`); beside
-them a Python loop of single solves of the same points, in the 1-process run. Every configuration runs in
-fresh processes and sweeps twice: the first sweep compiles, the second is the run time (compile time = first -
-second). Points per second, the per-point cost against the loop's, the outputs of all against each
-other, the machine and its load average before and after each configuration. Aim (issue 17): 2 processes at
-least 1.7x one. Writes sweep.json and sweep.md to benchmarks/results (or -o DIR).
+(`sweep.host_devices(2)`); beside them a Python loop of single solves of the same points, in the 1-process run.
+Every configuration runs in fresh processes: the first sweep compiles, then REPEATS more are timed and the
+fastest is the run time (compile time = first - run; a sweep of 256 points takes a second or two, so one run
+is at the mercy of whatever else the machine does in that second: two single runs of 2026-12-21 gave 1.82x
+and 1.43x). Points per second, the per-point cost against the loop's, the outputs of all against each other,
+the machine and its load average before and after each configuration. Aim (issue 17): 2 processes at least
+1.7x one. Writes sweep.json and sweep.md to benchmarks/results (or -o DIR).
 Run: .venv/bin/python benchmarks/bench_sweep.py [--points N] [-o DIR]  (e.g. --points 8 -o /tmp/s: a check)
 """
 
@@ -27,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 OUT = Path(__file__).parent / "results"
 CHUNK = 32
+REPEATS = 5  # timed runs of each sweep (and of the loop) after the first; the fastest counts
 INPUTS = ["flight.speed", "flight.alpha"]
 OUTPUTS = ["aero.CL", "aero.CD", "root.bending_moment", "tip.displacement.2"]
 CONFIGS = {"1 process": dict(processes=1, devices=1), "1 process, pinned": dict(processes=1, devices=1, pinned=True),
@@ -60,21 +62,28 @@ def worker(config, n, save, coordinator=None, process_id=0):
     t0 = time.perf_counter()
     sweep(f, x, chunk_size=CHUNK, progress=False)
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    y, status = sweep(f, x, chunk_size=CHUNK, progress=False)
-    run = time.perf_counter() - t0
+    runs = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        y, status = sweep(f, x, chunk_size=CHUNK, progress=False)
+        runs.append(time.perf_counter() - t0)
+    run = min(runs)
     row = {"config": config, **CONFIGS[config], "points": n, "chunk": CHUNK, "compile_s": first - run, "run_s": run,
-           "points_per_s": n / run, "per_point_ms": 1e3 * run / n, "devices_seen": jax.device_count(),
+           "runs_s": runs, "points_per_s": n / run, "per_point_ms": 1e3 * run / n, "devices_seen": jax.device_count(),
            "converged": int(np.sum(status.converged)), "newton_iterations": int(np.sum(status.iterations))}
     if config == "1 process":  # the loop of single solves of the same points
         t0 = time.perf_counter()
         jax.block_until_ready(f(x[0]))
         first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        for p in x:
-            jax.block_until_ready(f(p))
-        loop = time.perf_counter() - t0
-        row |= {"loop_compile_s": first - loop / n, "loop_run_s": loop, "loop_per_point_ms": 1e3 * loop / n}
+        loops = []
+        for _ in range(REPEATS):
+            t0 = time.perf_counter()
+            for p in x:
+                jax.block_until_ready(f(p))
+            loops.append(time.perf_counter() - t0)
+        loop = min(loops)
+        row |= {"loop_compile_s": first - loop / n, "loop_run_s": loop, "loop_runs_s": loops,
+                "loop_per_point_ms": 1e3 * loop / n}
     if process_id == 0:
         np.savez(save, y=y, converged=status.converged)
         print(json.dumps(row))
@@ -133,10 +142,13 @@ def main(n, out):
              f"min) {fmt(start_load)} before, {fmt(report['load_average_after'])} after.\n",
              f"Loop of single solves (1 process, 1 device): {loop:.2f} ms per point, compile "
              f"{rows[0]['loop_compile_s']:.1f} s.\n",
-             "| configuration | processes x devices | compile (s) | run (s) | points/s | per point (ms) | "
-             "per point / loop | speed-up over 1 process | converged | same as 1 process (rel.) | load before, after |",
+             f"Run time: the fastest of {REPEATS} sweeps after the first (which compiles); the slowest beside it.\n",
+             "| configuration | processes x devices | compile (s) | run (s), fastest / slowest | points/s | "
+             "per point (ms) | per point / loop | speed-up over 1 process | converged | same as 1 process (rel.) | "
+             "load before, after |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['config']} | {r['processes']} x {r['devices']} | {r['compile_s']:.1f} | {r['run_s']:.2f} | "
+    lines += [f"| {r['config']} | {r['processes']} x {r['devices']} | {r['compile_s']:.1f} | {r['run_s']:.2f} / "
+              f"{max(r['runs_s']):.2f} | "
               f"{r['points_per_s']:.1f} | {r['per_point_ms']:.2f} | {r['per_point_over_loop']:.2f} | "
               f"{r['speedup']:.2f} | {r['converged']} of {r['points']} | "
               f"{'yes' if r['same_status'] else 'NO'}, {r['max_relative_difference']:.1e} | "
