@@ -9,7 +9,7 @@ solve either way; an 8-element folded wing with its energy path 32.0 s -> 21.9 s
 equal to round-off).
 
 `fast_compile()` selects them through XLA_FLAGS, which XLA reads once, when JAX starts its CPU backend (the
-first array): call it before. The `morphjax` command and the test suite do; importing morphjax changes
+first array): call it before. The `morphjax` command, the notebooks and the test suite do; importing morphjax changes
 nothing of its host, so in your own scripts and notebooks it is one line. XLA aborts the process on a flag
 it does not know, so the flag is set only on the jaxlib versions it was measured on (`TESTED`); elsewhere
 `fast_compile` leaves XLA_FLAGS alone.
