@@ -7,7 +7,7 @@ lanes), with the same result for every point. Generic: it knows the loop only by
 import jax
 import jax.numpy as jnp
 
-__all__ = ["lanes", "queue"]
+__all__ = ["lanes", "queue", "select"]
 
 
 def lanes(n):
@@ -20,7 +20,8 @@ def lanes(n):
     return n if jax.default_backend() != "cpu" else 1
 
 
-def _select(pred, a, b):
+def select(pred, a, b):
+    """The tree `a` where pred, else `b` (leaf by leaf, jnp.where)."""
     return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
 
 
@@ -46,20 +47,20 @@ def queue(init, step, running, outcome, n, init_args, init_batched, step_args, s
     begin = jax.vmap(lambda i: init(*_point(i, init_args, init_batched)))
     lane_step = jax.vmap(lambda c, i: step(c, *_point(i, step_args, step_batched)))
     lane_running = jax.vmap(running)
-    select = jax.vmap(_select)
+    select_lanes = jax.vmap(select)
     shapes = jax.eval_shape(lambda: jax.vmap(outcome)(begin(jnp.arange(n))))
     out = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
 
     def body(q):
         c, point, active, next_point, out = q
-        c = select(lane_running(c), lane_step(c, point), c)  # (per lane: rows of c, point)
+        c = select_lanes(lane_running(c), lane_step(c, point), c)  # (per lane: rows of c, point)
         finished = active & ~lane_running(c)
         out = jax.tree_util.tree_map(lambda o, r: o.at[jnp.where(finished, point, n)].set(r, mode="drop"),
                                      out, jax.vmap(outcome)(c))
         new = next_point + jnp.cumsum(finished) - 1
         take = finished & (new < n)
         point = jnp.where(take, new, point)
-        c = select(take, begin(point), c)
+        c = select_lanes(take, begin(point), c)
         return c, point, (active & ~finished) | take, next_point + jnp.sum(take), out
 
     point = jnp.arange(k)

@@ -128,10 +128,6 @@ def _running(options, c):
     return (c.lam < 1.0) & (c.dlam >= options.min_step) & (c.steps < options.max_steps)
 
 
-def _select(pred, a, b):
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
-
-
 def _iteration(residual, update, options, c, params, length):
     """One Newton iteration at the current step's load level, and the step's end when it has converged or
     failed.
@@ -162,7 +158,7 @@ def _iteration(residual, update, options, c, params, length):
     finite = usable & jnp.isfinite(rn) & jnp.all(jnp.isfinite(dz))
     done = finite & ((rn <= options.tolerance * scale) | (dz_inf <= tol_dz))
     stop = finite & ~done & (dz_inf <= 1e2 * tol_dz) & (dz_inf**3 <= 1e-2 * tol_dz * c.dz_prev**2)
-    state = _select(done, c.state, update(c.state, dz, params))
+    state = lanes.select(done, c.state, update(c.state, dz, params))
     hist = c.hist.at[c.it].set(rn)
     it = c.it + 1
     w, k = options.stall_iterations, jnp.arange(hist.size)
@@ -180,16 +176,16 @@ def _iteration(residual, update, options, c, params, length):
     grow = jnp.where(increments <= options.fast_iterations, 2.0, 1.0)
     lam = jnp.where(ok, c.target, c.lam)
     dlam = jnp.where(ok, c.dlam * grow, 0.5 * c.dlam)
-    base = _select(ok, state, c.base)
-    ended = _start(base, options, _select(ok, factors, c.factors))._replace(
+    base = lanes.select(ok, state, c.base)
+    ended = _start(base, options, lanes.select(ok, factors, c.factors))._replace(
         base=base, lam=lam, dlam=dlam, target=jnp.minimum(lam + dlam, 1.0), rn=rn, its=c.its + increments,
         steps=c.steps + 1, sign0=sign0, singular=c.singular | crossed, history=hist, cold=c.cold,
         fallback=c.fallback)
     # a warm start that fails (or crosses to another branch) is not halved: the solve starts again cold
     cold = _start(c.cold, options, c.factors)._replace(rn=rn, its=c.its + increments, steps=c.steps + 1, history=hist,
                                             fallback=jnp.array(True))
-    ended = _select(c.warm & ~ok, cold, ended)
-    return _select(converged | ~finite | stalled | (it > options.max_iterations), ended, going)
+    ended = lanes.select(c.warm & ~ok, cold, ended)
+    return lanes.select(converged | ~finite | stalled | (it > options.max_iterations), ended, going)
 
 
 def _outcome(c):
