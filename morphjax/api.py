@@ -10,15 +10,15 @@ import numpy as np
 from morphjax import equilibrium, solver
 from morphjax.case import CaseError, load_case
 from morphjax.model import State, build_model
-from morphjax.morphing import MechanismAngles
+from morphjax.morphing import MechanismAngles, gauss_levels, path_integrals
 from morphjax.problem import (PathModel, case_angles, check_flight, equilibrium_problem, flight_condition,
                               morphing_path, pitch, solver_options)
-from morphjax.result import KINDS, Result, compiled
+from morphjax.result import KINDS, Result, compiled, mechanism_angles
 from morphjax.rotations import exp_so3
 from morphjax.validity import model_warnings
 
-__all__ = ["actuation_energy", "case_angles", "equilibrium_problem", "failure_message", "flight_condition", "pitch",
-           "solve_case", "solver_options", "start_state"]
+__all__ = ["actuation_energy", "case_angles", "energy_path", "equilibrium_problem", "failure_message",
+           "flight_condition", "pitch", "solve_case", "solver_options", "start_state"]
 
 
 def python(tree):
@@ -114,6 +114,26 @@ def failure_message(result):
     return msg
 
 
+def energy_path(case, run, x, paths):
+    """(work, energy) (J, each (n_mechanisms,), fold, shear, twist in order) of every mechanism from the
+    unmorphed wing to `case` at its flight condition (paper eqs. 22, 28, 32): `result.path_moments` at the
+    `energy_points` Gauss points of the path, here on the host with the case's own compiled evaluation `run`
+    (`result.compiled`, x its numbers at `paths`) rerun cold with every mechanism angle times the point's
+    level, which compiles nothing more (the points solved at once, `jax.vmap`, made a second program that
+    took longer to compile than the case's; on a CPU they are solved one after another anyway). None if a
+    solve along the path did not converge."""
+    levels = gauss_levels(case.solver.energy_points)
+    angles = mechanism_angles(case)
+    angle = np.isin(np.asarray(paths), list(angles))
+    moments = []
+    for level in levels[0]:
+        tree = jax.device_get(run(jnp.where(angle, level * x, x), None)[0])
+        if not tree["converged"]:
+            return None
+        moments.append([m["moment"] for kind in KINDS for m in tree["morphing"][kind]])
+    return path_integrals(levels, np.asarray(moments), np.radians(list(angles.values())))
+
+
 def _converged(solution):
     if not bool(solution.status.converged):
         raise solver.ConvergenceError(f"a solve along the morphing path did not converge (load level "
@@ -131,9 +151,9 @@ def solve_case(source, raise_on_failure=True, start=None, energy=False):
     not reach the full load; otherwise return the partial result (without `morphing`). start: an earlier
     result (or `Solution`) of the same mesh to start Newton from (`start_state`); a warm start that fails,
     or lands on another branch, is redone cold (`fallback` in the result). energy: also give each
-    mechanism's `work` and `energy` (J, from the unmorphed wing, `energy_points` Gauss points solved at
-    once); without it the morphing entries have no `work` and `energy` keys (the CLI always asks). If a
-    solve along that path fails, they are None and a warning says so.
+    mechanism's `work` and `energy` (J, from the unmorphed wing: `energy_path`, the same compiled evaluation
+    at `energy_points` Gauss points of the path); without it the morphing entries have no `work` and `energy`
+    keys (the CLI always asks). If a solve along that path fails, they are None and a warning says so.
     """
     case = load_case(source)
     mach = None
@@ -141,7 +161,7 @@ def solve_case(source, raise_on_failure=True, start=None, energy=False):
         flight = flight_condition(case)
         check_flight(flight)
         mach = float(flight.mach)
-    run, x, topology = compiled(case, energy)
+    run, x, paths, topology = compiled(case)
     tree, state, beam = jax.device_get(run(x, None if start is None else start_state(case, build_model(case), start)))
     tree = python(tree)
     panel_cl = tree["aero"]["panels"]["cl"] if "aero" in tree else None
@@ -156,11 +176,12 @@ def solve_case(source, raise_on_failure=True, start=None, energy=False):
         result.pop("morphing", None)
     elif energy and "morphing" in result:
         entries = [e for kind in KINDS for e in result["morphing"][kind]]
-        if not all(np.isfinite([e["work"], e["energy"]]).all() for e in entries):
+        path = energy_path(case, run, x, paths)
+        if path is None:
             result["warnings"].append("morphing: no work or energy (a solve along the morphing path did not "
                                       "converge)")
-            for e in entries:
-                e["work"] = e["energy"] = None
+        for k, e in enumerate(entries):
+            e["work"], e["energy"] = (None, None) if path is None else (float(path[0][k]), float(path[1][k]))
     if raise_on_failure and not result["converged"]:
         raise solver.ConvergenceError(failure_message(result), result)
     return result

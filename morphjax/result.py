@@ -1,6 +1,6 @@
 """Problem -> result: the one traced evaluation of a case (DESIGN.md section 5). `evaluate` maps the case's
-numbers to the whole result tree as arrays; `solve_case` runs it once, compiled per case family (`compiled`),
-and `case_function` runs it with chosen inputs and picks chosen outputs."""
+numbers to the whole result tree as arrays; `solve_case` runs it, compiled per case family (`compiled`), and
+`case_function` runs it with chosen inputs and picks chosen outputs."""
 
 import jax
 import jax.numpy as jnp
@@ -8,13 +8,13 @@ import numpy as np
 
 from morphjax import equilibrium
 from morphjax.model import build_model
-from morphjax.morphing import MechanismAngles
-from morphjax.problem import (case_angles, case_numbers, mechanism_moments, morphing, morphing_path, pitch,
+from morphjax.morphing import gauss_levels, path_integrals
+from morphjax.problem import (case_angles, case_numbers, mechanism_moments, morphing, pitch,
                               problem_config, problem_params, problem_topology, solver_options, with_values)
 from morphjax.rotations import log_so3
 
-__all__ = ["KINDS", "Result", "aero_result", "compiled", "evaluate", "morphing_result", "status_result",
-           "structure_result"]
+__all__ = ["KINDS", "Result", "aero_result", "compiled", "evaluate", "mechanism_angles",
+           "morphing_result", "path_moments", "status_result", "structure_result"]
 
 KINDS = ("fold", "shear", "twist")
 
@@ -80,26 +80,41 @@ def aero_result(result):
     return out
 
 
-def morphing_result(case, model, solve, state, energy):
+def mechanism_angles(case):
+    """{input path: angle (deg)} of every mechanism of a case, fold, shear and twist in order
+    ("fold.0.angle": 20.0)."""
+    return {f"{kind}.{k}.angle": m.angle for kind in KINDS for k, m in enumerate(getattr(case, kind))}
+
+
+def path_moments(case, level):
+    """The actuation moments (N m, (n_mechanisms,), `mechanism_angles` order) at the point `level` of the energy
+    path from the unmorphed wing to `case`: the case evaluated (`evaluate`, cold) with every mechanism angle
+    times level; NaN if that solve did not converge. Traceable; `api.energy_path` computes the same on the host
+    with the case's compiled evaluation."""
+    result = evaluate(case, {p: level * angle for p, angle in mechanism_angles(case).items()})[0]
+    moments = jnp.stack([m["moment"] for kind in KINDS for m in result["morphing"][kind]])
+    return jnp.where(result["converged"], moments, jnp.nan)
+
+
+def morphing_result(case, model, state, energy):
     """The `morphing` part of the result tree: every mechanism's angle (deg), its actuation moment at the
     prescribed angle (N m; folds also the hinge reaction on the outboard part, force N and moment N m) and,
     with energy, its work and actuator energy (J) from the unmorphed wing at the case's flight condition
-    (`morphing_path`, the Gauss points solved at once from the undeformed wing; NaN where a solve along the
-    path did not converge). A warm start of those solves from `state` was measured: no faster per call, and
-    it doubles the compilation (the cold fallback is compiled too)."""
+    (paper eqs. 22, 28, 32; `path_moments` at the `energy_points` Gauss points, one after another,
+    `jax.lax.map`; NaN where a solve along the path did not converge)."""
     angles = case_angles(case)
     moments, reaction = mechanism_moments(model, model.beam, state, angles)
-    path = {}
+    path = None
     if energy:
-        def solve_at(beam, _):
-            sol = solve(beam)
-            return jax.tree_util.tree_map(lambda a: jnp.where(sol.status.converged, a, jnp.nan), sol.state)
-
-        zero = MechanismAngles(*(jnp.zeros_like(a) for a in angles))
-        path = morphing_path(model, solve_at, zero, angles, case.solver.energy_points, vectorize=True)
-    out = {kind: [{"angle": jnp.asarray(m.angle, dtype=float), "moment": moments[i][k],
-                   **({"work": path[kind][0][k], "energy": path[kind][1][k]} if path else {})}
-                  for k, m in enumerate(getattr(case, kind))] for i, kind in enumerate(KINDS)}
+        levels = gauss_levels(case.solver.energy_points)
+        samples = jax.lax.map(lambda level: path_moments(case, level), jnp.asarray(levels[0]))
+        path = path_integrals(levels, samples, jnp.concatenate(angles))
+    out, i = {kind: [] for kind in KINDS}, 0
+    for n, kind in enumerate(KINDS):
+        for k, m in enumerate(getattr(case, kind)):
+            out[kind].append({"angle": jnp.asarray(m.angle, dtype=float), "moment": moments[n][k],
+                              **({} if path is None else {"work": path[0][i], "energy": path[1][i]})})
+            i += 1
     for entry, r in zip(out["fold"], reaction):
         entry["reaction"] = r
     return out
@@ -115,38 +130,36 @@ def evaluate(case, values, start=None, energy=False):
     options = solver_options(case)
     topology, config, params = problem_topology(case, model), problem_config(case), problem_params(traced, model)
 
-    def solve(beam, start=None):
-        return equilibrium.solve(topology, config, params._replace(beam=beam), options, start)
-
-    sol = solve(model.beam, start)
+    sol = equilibrium.solve(topology, config, params, options, start)
     result = {**status_result(sol.status), **structure_result(model, sol.state, sol.reaction)}
     if case.flight is not None:
         result |= {"alpha": jnp.degrees(sol.state.alpha), "trimmed": jnp.asarray(config.trim),
                    "max_alpha": jnp.asarray(case.solver.max_alpha, dtype=float), "aero": aero_result(sol.aero)}
     if morphing(case):
-        result["morphing"] = morphing_result(traced, model, solve, sol.state, energy)
+        result["morphing"] = morphing_result(traced, model, sol.state, energy)
     return result, sol.status, sol.state, model.beam
 
 
-_COMPILED = {}  # (case family, energy) -> (jitted evaluation, input paths, topology)
+_COMPILED = {}  # case family -> (jitted evaluation, input paths, topology)
 _CACHE_SIZE = 32
 
 
-def compiled(case, energy=False):
+def compiled(case):
     """The jitted `run(x, start) -> (result, state, beam)` of the case family of `case` (same static rest,
-    any numbers: `problem.case_numbers`), compiled once per family and kept (the last 32 families), the
-    case's number vector x and its topology."""
-    numbers, key = case_numbers(case)
-    key = (key, case.flight is not None and case.flight.weight > 0.0, energy)
+    any numbers: `problem.case_numbers`; without the morphing work and energy), compiled once per family and
+    kept (the last 32 families), the case's number vector x, its input paths (x's entries) and its topology."""
+    # the family without energy_points, which this evaluation does not use (`api.energy_path` does)
+    numbers, key = case_numbers(case.model_copy(update={"solver": case.solver.model_copy(update={"energy_points": 1})}))
+    key = (key, case.flight is not None and case.flight.weight > 0.0)
     if key not in _COMPILED:
         paths = tuple(numbers)
 
         def run(x, start):
-            result, _, state, beam = evaluate(case, dict(zip(paths, x)), start, energy)
+            result, _, state, beam = evaluate(case, dict(zip(paths, x)), start)
             return result, state, beam
 
         if len(_COMPILED) >= _CACHE_SIZE:
             _COMPILED.pop(next(iter(_COMPILED)))
         _COMPILED[key] = jax.jit(run), paths, build_model(case).topology
     run, paths, topology = _COMPILED[key]
-    return run, jnp.asarray([numbers[p] for p in paths], dtype=float), topology
+    return run, jnp.asarray([numbers[p] for p in paths], dtype=float), paths, topology

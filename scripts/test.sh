@@ -20,7 +20,10 @@ if [ "$#" -gt 0 ]; then
   exit
 fi
 export logs
-printf '%s\n' tests/test_*.py | xargs -P "${JOBS:-2}" -I{} bash -c '
+# the longest files first (the README's file times), so that the two queues end together; then the rest
+longest="morphing notebooks solver sensitivity design aeroelastic winglet grid"
+{ for name in $longest; do [ -f "tests/test_$name.py" ] && echo "tests/test_$name.py"; done
+  printf '%s\n' tests/test_*.py; } | awk '!seen[$0]++' | xargs -P "${JOBS:-2}" -I{} bash -c '
   file="{}"; log="$logs/$(basename "$file").log"
   if .venv/bin/python -m pytest "$file" > "$log" 2>&1; then : ; else echo "$file" >> "$logs/failed"; fi
   cat "$log"' || true

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from morphjax.api import solve_case
+from morphjax.api import actuation_energy, solve_case
 from morphjax.case import CaseError, load_case
 from morphjax.model import build_model
 
@@ -145,15 +145,16 @@ def total_potential(case):
 def test_actuation_work_is_the_change_of_potential_energy(mechanism):
     """Energy conservation along the path: with conservative (dead) loads, the actuator's work from the
     unmorphed to the morphed equilibrium equals the change of the total potential energy; the quadrature
-    converges with the number of Gauss points."""
+    converges with the number of Gauss points (2 against 8, through `actuation_energy`, which solves the
+    points one after another with the solve `total_potential` compiled: `solve_case`'s path, the points at
+    once, is a program per number of points)."""
     load = {"load": [{"node": -1, "force": [40.0, 0.0, 150.0]}]}
     base = wing() | load
     expected = total_potential(base | mechanism) - total_potential(base)
-    works = []
-    for points in (2, 4, 8):
-        r = solve_case(base | mechanism | {"solver": {"steps": 1, "energy_points": points}}, energy=True)
-        kind = next(iter(mechanism))
-        works.append(r["morphing"][kind][0]["work"])
+    kind = next(iter(mechanism))
+    r = solve_case(base | mechanism | {"solver": {"steps": 1, "energy_points": 8}}, energy=True)
+    works = [actuation_energy(base | mechanism, points=points)[kind][0]["work"] for points in (2, 8)]
+    assert works[-1] == pytest.approx(r["morphing"][kind][0]["work"], rel=1e-9)
     assert abs(works[-1] - expected) <= 1e-4 * abs(expected), (works, expected)
     assert abs(works[-1] - expected) < abs(works[0] - expected)
     work, energy = quadrature(lambda l: base | scaled(mechanism, l), kind, 8)
@@ -228,7 +229,6 @@ def test_path_between_two_morph_states_and_flight_points():
     """From one morph state to another: with dead loads the work is the change of potential energy between
     them; an aeroelastic path may also change the flight point (speed), and with equal end flight points it
     equals the path at that fixed flight point."""
-    from morphjax.api import actuation_energy
     from morphjax.studies import hale
 
     load = {"load": [{"node": -1, "force": [40.0, 0.0, 150.0]}]}
@@ -310,7 +310,6 @@ def test_failed_path_solve_is_reported_not_raised():
     None and a warning says why (`actuation_energy`, which is asked for the path itself, still raises). The same
     wing reports section cl beyond the polar's range, and Mach above 0.7 when flown at 0.75 (only then)."""
     from morphjax import solver
-    from morphjax.api import actuation_energy
     from morphjax.studies import hale
 
     case = hale.case(2.0, weight=467.0) | {"twist": [{"elements": [0, 15], "angle": 12.0}]}
@@ -326,5 +325,5 @@ def test_failed_path_solve_is_reported_not_raised():
     with pytest.raises(solver.ConvergenceError):
         actuation_energy(case)
     with pytest.warns(UserWarning, match="Prandtl-Glauert"):
-        fast = solve_case(case | {"flight": case["flight"] | {"mach": 0.75}}, raise_on_failure=False)
+        fast = solve_case(case | {"flight": case["flight"] | {"mach": 0.75}}, raise_on_failure=False, energy=True)
     assert "flight.mach = 0.750 > 0.7: Prandtl-Glauert loses accuracy (no transonic effects)" in fast["warnings"]
