@@ -145,9 +145,9 @@ def total_potential(case):
 def test_actuation_work_is_the_change_of_potential_energy(mechanism):
     """Energy conservation along the path: with conservative (dead) loads, the actuator's work from the
     unmorphed to the morphed equilibrium equals the change of the total potential energy; the quadrature
-    converges with the number of Gauss points (2 against 8, through `actuation_energy`, which solves the
-    points one after another with the solve `total_potential` compiled: `solve_case`'s path, the points at
-    once, is a program per number of points)."""
+    converges with the number of Gauss points (2 against 8, through `actuation_energy`, whose structural path
+    solves the points one after another with the solve `total_potential` compiled; its 8-point work is
+    `solve_case`'s)."""
     load = {"load": [{"node": -1, "force": [40.0, 0.0, 150.0]}]}
     base = wing() | load
     expected = total_potential(base | mechanism) - total_potential(base)
@@ -325,5 +325,5 @@ def test_failed_path_solve_is_reported_not_raised():
     with pytest.raises(solver.ConvergenceError):
         actuation_energy(case)
     with pytest.warns(UserWarning, match="Prandtl-Glauert"):
-        fast = solve_case(case | {"flight": case["flight"] | {"mach": 0.75}}, raise_on_failure=False, energy=True)
+        fast = solve_case(case | {"flight": case["flight"] | {"mach": 0.75}}, raise_on_failure=False)
     assert "flight.mach = 0.750 > 0.7: Prandtl-Glauert loses accuracy (no transonic effects)" in fast["warnings"]
