@@ -29,7 +29,7 @@ from morphjax.case import CaseError, load_case
 from morphjax.equilibrium import initial_state
 from morphjax.model import build_model
 from morphjax.optimize import MMAOptions, minimize, minimize_jax, to_result
-from morphjax.problem import equilibrium_problem
+from morphjax.problem import problem_config, problem_params, problem_topology
 from morphjax.sensitivity import case_function, case_value, with_values
 from morphjax.sweep import sharded
 
@@ -163,7 +163,11 @@ def unloaded_state(source):
     warm start (`case_function`'s f.solve) for every case of its family: from it, the warm start's single
     step to the full load is the default cold solve."""
     case = load_case(source)
-    return initial_state(*equilibrium_problem(case, build_model(case)))
+    def initial():  # one small compiled program (op by op, building the model compiles hundreds of operations)
+        model = build_model(case)
+        return initial_state(problem_topology(case, model), problem_config(case), problem_params(case, model))
+
+    return jax.jit(initial)()
 
 
 @_cached

@@ -185,13 +185,14 @@ def case_value(case, path):
 
 def case_numbers(case):
     """Every real input number of a case (`case_value` accepts its path) as {path: value}, and the case's
-    static rest: a hashable key, equal for two cases that differ only in those numbers (a case family)."""
+    static rest: a hashable key, equal for two cases that differ only in those numbers and their titles (a
+    case family; the title is text for the result, not an input of the solve)."""
     numbers = {}
 
     def walk(obj, path, top):
         if isinstance(obj, BaseModel):
             return {k: walk(getattr(obj, k), f"{path}{k}.", False) if k != "solver" and (top or k not in _STATIC)
-                    else repr(getattr(obj, k)) for k in type(obj).model_fields}
+                    else repr(getattr(obj, k)) for k in type(obj).model_fields if not (top and k == "title")}
         if isinstance(obj, list):
             return [walk(v, f"{path}{i}.", False) for i, v in enumerate(obj)]
         if isinstance(obj, float) and not isinstance(obj, bool):

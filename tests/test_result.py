@@ -90,15 +90,16 @@ def test_energy_only_when_asked(results):
 
 
 def test_another_flight_speed_does_not_compile_again(results):
-    """solve_case of the same mesh at another speed (and another fold angle) reuses the compiled evaluation:
-    no XLA compilation at all during the second call, and a different answer."""
+    """solve_case of the same mesh at another speed, another fold angle and under another title reuses the
+    compiled evaluation: no XLA compilation at all during the second call, and a different answer."""
     compiles = []
 
     def listen(event, duration, **kwargs):
         if event == "/jax/core/compile/backend_compile_duration":
             compiles.append(duration)
 
-    other = MORPHED | {"flight": MORPHED["flight"] | {"speed": 28.0}, "fold": [{"node": 7, "angle": 15.0}]}
+    other = MORPHED | {"title": "another wing", "flight": MORPHED["flight"] | {"speed": 28.0},
+                       "fold": [{"node": 7, "angle": 15.0}]}
     jax.monitoring.register_event_duration_secs_listener(listen)
     try:
         r = solve_case(other)
@@ -108,4 +109,4 @@ def test_another_flight_speed_does_not_compile_again(results):
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
     assert r["converged"] and r["alpha"] < results[0]["alpha"]
-    assert r["morphing"]["fold"][0]["angle"] == 15.0
+    assert r["morphing"]["fold"][0]["angle"] == 15.0 and r["title"] == "another wing"
