@@ -163,6 +163,7 @@ def unloaded_state(source):
     warm start (`case_function`'s f.solve) for every case of its family: from it, the warm start's single
     step to the full load is the default cold solve."""
     case = load_case(source)
+
     def initial():  # one small compiled program (op by op, building the model compiles hundreds of operations)
         model = build_model(case)
         return initial_state(problem_topology(case, model), problem_config(case), problem_params(case, model))
