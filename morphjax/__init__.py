@@ -5,7 +5,8 @@ finite-difference checks of the gradients need it, and a solve started with it t
 with a message naming the setting (`solver.require_float64`). Nothing else of the host process changes
 on import (environment variables, BLAS threads, the matplotlib backend), and no JAX backend starts, so
 `morphjax.sweep.initialize` (`jax.distributed`) and `morphjax.sweep.host_devices(n)` can still be called
-after it; the `morphjax` command runs its own process with one OpenBLAS thread (README, "Threads").
+after it; the `morphjax` command runs its own process with one OpenBLAS and one XLA:CPU pool thread
+(`compiler.one_thread`; README, "Threads").
 """
 
 import jax

@@ -212,11 +212,14 @@ def sweep_command(args):
 
 
 def main(argv=None):
-    # one OpenBLAS thread for this process (unless set): JAX's CPU LAPACK calls (LU of the small Newton
-    # systems) go through SciPy's OpenBLAS, loaded at the first of them, i.e. after this line; threading such
-    # small systems only costs on a loaded machine (README, "Threads")
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    compiler.fast_compile()  # XLA:CPU's faster-compiling emitters for this process, before JAX's backend starts
+    from morphjax.sweep import host_threads, requested_host_devices
+
+    # this process's threads and XLA:CPU emitters, before JAX's backend starts (`morphjax.compiler`): forced
+    # host devices (a sharded sweep) need an intra-op pool of host_threads (morphjax.sweep), else one thread
+    if requested_host_devices() > 1:
+        os.environ.setdefault("NPROC", str(host_threads(requested_host_devices())))
+    compiler.one_thread()
+    compiler.fast_compile()
     parser = argparse.ArgumentParser(prog="morphjax", description=__doc__)
     parser.add_argument("--no-cache", action="store_true",
                         help="do not use JAX's persistent compilation cache (default: on, in MORPHJAX_CACHE or "
@@ -271,10 +274,6 @@ def main(argv=None):
     args = parser.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
     if outputs:
         args.outputs = outputs
-    from morphjax.sweep import host_threads, requested_host_devices
-
-    if requested_host_devices() > 1:  # this command's own process, before JAX starts its CPU client (morphjax.sweep)
-        os.environ.setdefault("NPROC", str(host_threads(requested_host_devices())))
     if not args.no_cache:
         from morphjax import cache
 

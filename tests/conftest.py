@@ -8,9 +8,11 @@ import pytest
 import morphjax  # noqa: F401  (float64)
 from morphjax import cache, compiler
 
-# XLA:CPU's faster-compiling emitters, as the `morphjax` command has them, in this process and the commands and
-# notebook kernels it starts (XLA_FLAGS, read when JAX's backend starts: no test has made an array yet)
+# XLA:CPU's faster-compiling emitters and one thread for XLA:CPU's pool and OpenBLAS, as the `morphjax` command
+# has them, in this process and the commands and notebook kernels it starts (XLA_FLAGS, NPROC and
+# OPENBLAS_NUM_THREADS, read when JAX's backend starts: no test has made an array yet)
 compiler.fast_compile()
+compiler.one_thread()
 
 # The persistent compilation cache of this test run only: scripts/test.sh makes a new, empty one for each run
 # and exports it in MORPHJAX_CACHE, so the files (and the commands they start) share their compilations and

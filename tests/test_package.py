@@ -1,7 +1,7 @@
 """The package as a library: importing it changes nothing of the host process but JAX's float64 switch, a solve
-without float64 says which setting to turn back on, the `morphjax` command runs with one OpenBLAS thread and
-XLA:CPU's faster-compiling emitters; every module declares its public names (`__all__`) and no module imports
-itself back through others."""
+without float64 says which setting to turn back on, the `morphjax` command runs with one OpenBLAS thread, one
+XLA:CPU pool thread and XLA:CPU's faster-compiling emitters; every module declares its public names
+(`__all__`) and no module imports itself back through others."""
 
 import ast
 import json
@@ -81,15 +81,16 @@ def test_a_solve_without_float64_names_the_setting():
     assert "converged: True" in out
 
 
-@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="one core: OpenBLAS has one thread anyway")
-def test_the_command_runs_with_one_blas_thread_and_the_fast_compiling_emitters(tmp_path):
-    """After a solve, SciPy's OpenBLAS (JAX's CPU LAPACK) has one thread in the `morphjax` command's process
-    and more in a library process of the same environment (so the test can tell); the command's XLA_FLAGS ask
-    for XLA:CPU's faster-compiling emitters (`compiler.FLAG`, which XLA knew: it aborts on a flag it does not
-    know), the library's do not."""
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="one core: one thread anyway")
+def test_the_command_runs_with_one_thread_and_the_fast_compiling_emitters(tmp_path):
+    """After a solve, SciPy's OpenBLAS (JAX's CPU LAPACK) and XLA:CPU's intra-op pool (its threads are named
+    tf_XLAEigen) have one thread each in the `morphjax` command's process and more in a library process of the
+    same environment (so the test can tell); the command's XLA_FLAGS ask for XLA:CPU's faster-compiling
+    emitters (`compiler.FLAG`, which XLA knew: it aborts on a flag it does not know), the library's do not."""
     (tmp_path / "small.toml").write_text(to_toml(SMALL))
     script = """
         import ctypes, os, sys
+        from pathlib import Path
         if sys.argv[1] == "cli":
             from morphjax import cli
             assert cli.main(["solve", sys.argv[2]]) == 0
@@ -98,12 +99,35 @@ def test_the_command_runs_with_one_blas_thread_and_the_fast_compiling_emitters(t
             assert morphjax.solve_case(morphjax.load_case(sys.argv[2]))["converged"]
         lib = next(line.split()[-1] for line in open("/proc/self/maps") if "libscipy_openblas" in line)
         print("flags", repr(os.environ.get("XLA_FLAGS", "")))
-        print("threads", ctypes.CDLL(lib).scipy_openblas_get_num_threads())
+        print("blas", ctypes.CDLL(lib).scipy_openblas_get_num_threads())
+        print("pool", sum(t.read_text().strip() == "tf_XLAEigen" for t in Path("/proc/self/task").glob("*/comm")))
         """
-    out = {mode: run(script, mode, str(tmp_path / "small.toml")).splitlines()[-2:] for mode in ("cli", "library")}
-    threads = {mode: int(lines[1].split()[-1]) for mode, lines in out.items()}
-    assert threads["cli"] == 1 and threads["library"] > 1, threads
+    out = {mode: run(script, mode, str(tmp_path / "small.toml")).splitlines()[-3:] for mode in ("cli", "library")}
+    threads = {mode: [int(line.split()[-1]) for line in lines[1:]] for mode, lines in out.items()}
+    assert threads["cli"] == [1, 1] and min(threads["library"]) > 1, threads
     assert compiler.FLAG in out["cli"][0] and compiler.FLAG not in out["library"][0], out
+
+
+def test_one_thread_sets_the_pool_and_blas_before_the_backend_starts_and_warns_after():
+    """`compiler.one_thread()` sets NPROC and OPENBLAS_NUM_THREADS to 1 where the environment does not set them
+    (a value it gives is kept) and says True; once JAX's backend has started it changes nothing, says False and
+    warns why."""
+    out = run("""
+        import os, warnings
+        os.environ["OPENBLAS_NUM_THREADS"] = "3"
+        from morphjax import compiler
+        assert compiler.one_thread() and compiler.one_thread()
+        print(os.environ["NPROC"], os.environ["OPENBLAS_NUM_THREADS"])
+        import jax.numpy as jnp
+        jnp.ones(2).block_until_ready()
+        del os.environ["NPROC"]
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            print(compiler.one_thread(), "NPROC" in os.environ, str(caught[0].message))
+        """)
+    first, late = out.splitlines()
+    assert first == "1 3"
+    assert late.startswith("False False one_thread: JAX's backend has already started"), late
 
 
 def test_fast_compile_sets_the_flag_before_the_backend_starts_and_warns_after():
