@@ -1,15 +1,19 @@
 """Sweep benchmark (issue 17): 256 flight points of the HALE wing (16 elements, speed 15-30 m/s and alpha 1-3
-deg at random), `morphjax.sweep` in chunks of 32 points with 1 process (also pinned to one core, `taskset`),
-with 2 processes (`jax.distributed` on localhost, one device each; as a user starts them, so `initialize`
-gives each its share of the cores, and with `pin=False`), and with 2 forced host devices in one process
-(`sweep.host_devices(2)`); beside them a Python loop of single solves of the same points, in the 1-process run.
-Every configuration runs in fresh processes: the first sweep compiles, then REPEATS more are timed and the
-fastest is the run time (compile time = first - run; a sweep of 256 points takes a second or two, so one run
-is at the mercy of whatever else the machine does in that second: two single runs of 2026-12-21 gave 1.82x
-and 1.43x). Points per second, the per-point cost against the loop's, the outputs of all against each other,
-the machine and its load average before and after each configuration. Aim (issue 17): 2 processes at least
-1.7x one. Writes sweep.json and sweep.md to benchmarks/results (or -o DIR).
-Run: .venv/bin/python benchmarks/bench_sweep.py [--points N] [-o DIR]  (e.g. --points 8 -o /tmp/s: a check)
+deg at random), `morphjax.sweep` in chunks of 32 points with 1 process (as the library starts, with one thread
+for XLA:CPU's pool and OpenBLAS as the `morphjax` command runs, `compiler.one_thread`, and pinned to one core,
+`taskset`), with 2 processes (`jax.distributed` on localhost, one device each; as a user starts them, so
+`initialize` gives each its share of the cores, and with `pin=False`), and with 2 forced host devices in one
+process (`sweep.host_devices(2)`); beside them a Python loop of single solves of the same points, in the
+1-process run. Every configuration runs in fresh processes: the first sweep compiles, then REPEATS more are
+timed and the fastest is the run time (compile time = first - run). A sweep of 256 points takes a second or
+two, and this machine's speed drifts by up to 2x within minutes (single runs of 2026-12-21 gave 1.82x, 1.43x,
+1.29x): so the configurations run in ROUNDS, one after another in each round, and a ratio is the median of its
+rounds' ratios; the first round compiles cold (no persistent cache), the later ones read the programs from a
+cache of their own, so that they cost seconds. Points per second, the per-point cost against the loop's, the
+outputs of all against each other, the machine and its load average before and after each configuration.
+Aim (issue 17): 2 processes at least 1.7x one. Writes sweep.json and sweep.md to benchmarks/results (or -o DIR).
+Run: .venv/bin/python benchmarks/bench_sweep.py [--points N] [--rounds R] [-o DIR]  (--points 8 --rounds 2 -o
+/tmp/s: a check)
 """
 
 import argparse
@@ -29,9 +33,12 @@ sys.path.insert(0, str(Path(__file__).parent))
 OUT = Path(__file__).parent / "results"
 CHUNK = 32
 REPEATS = 5  # timed runs of each sweep (and of the loop) after the first; the fastest counts
+ROUNDS = 5  # every configuration once per round; the first compiles cold
 INPUTS = ["flight.speed", "flight.alpha"]
 OUTPUTS = ["aero.CL", "aero.CD", "root.bending_moment", "tip.displacement.2"]
-CONFIGS = {"1 process": dict(processes=1, devices=1), "1 process, pinned": dict(processes=1, devices=1, pinned=True),
+CONFIGS = {"1 process": dict(processes=1, devices=1),
+           "1 process, one thread": dict(processes=1, devices=1, one_thread=True),
+           "1 process, pinned": dict(processes=1, devices=1, pinned=True),
            "2 processes": dict(processes=2, devices=1),
            "2 processes, pin=False": dict(processes=2, devices=1, unpinned=True),
            "2 host devices": dict(processes=1, devices=2)}
@@ -42,10 +49,14 @@ def points(n):
     return np.stack([rng.uniform(15.0, 30.0, n), rng.uniform(1.0, 3.0, n)], axis=1)
 
 
-def worker(config, n, save, coordinator=None, process_id=0):
-    """One process of a configuration: its timings (JSON on stdout, process 0) and outputs (`save`, .npz)."""
+def worker(config, n, save, coordinator=None, process_id=0, cache=None, loop=False):
+    """One process of a configuration: its timings (JSON on stdout, process 0) and outputs (`save`, .npz);
+    cache: a persistent compilation cache folder (none: compile cold); loop: time the loop of single solves."""
+    from morphjax import compiler
     from morphjax.sweep import host_devices, initialize, sweep  # (morphjax.sweep is also the function)
 
+    if CONFIGS[config].get("one_thread"):
+        compiler.one_thread()
     if CONFIGS[config]["devices"] > 1:
         host_devices(CONFIGS[config]["devices"])
     if CONFIGS[config]["processes"] > 1:
@@ -54,9 +65,12 @@ def worker(config, n, save, coordinator=None, process_id=0):
     import jax
 
     import morphjax  # noqa: F401  (float64)
+    from morphjax import cache as compilation_cache
     from morphjax.sensitivity import case_function
     from morphjax.studies import hale
 
+    if cache:
+        compilation_cache.enable(cache)
     f = case_function(hale.case(alpha=2.0), INPUTS, OUTPUTS, with_status=True)
     x = points(n)
     t0 = time.perf_counter()
@@ -71,7 +85,7 @@ def worker(config, n, save, coordinator=None, process_id=0):
     row = {"config": config, **CONFIGS[config], "points": n, "chunk": CHUNK, "compile_s": first - run, "run_s": run,
            "runs_s": runs, "points_per_s": n / run, "per_point_ms": 1e3 * run / n, "devices_seen": jax.device_count(),
            "converged": int(np.sum(status.converged)), "newton_iterations": int(np.sum(status.iterations))}
-    if config == "1 process":  # the loop of single solves of the same points
+    if loop:  # the loop of single solves of the same points
         t0 = time.perf_counter()
         jax.block_until_ready(f(x[0]))
         first = time.perf_counter() - t0
@@ -95,10 +109,11 @@ def free_port():
         return s.getsockname()[1]
 
 
-def measure(config, n, folder):
+def measure(config, n, folder, cache=None, loop=False):
     """Run a configuration in fresh processes: its row, with the load average before and after."""
     save = Path(folder) / f"{config.replace(' ', '_')}.npz"
     command = [sys.executable, __file__, "--worker", config, "--points", str(n), "--save", str(save)]
+    command += (["--cache", str(cache)] if cache else []) + (["--loop"] if loop else [])
     before = os.getloadavg()
     pin = (lambda i: ["taskset", "-c", str(i % os.cpu_count())]) if CONFIGS[config].get("pinned") else lambda i: []
     if CONFIGS[config]["processes"] == 1:
@@ -114,52 +129,66 @@ def measure(config, n, folder):
     return row | {"load_before": list(before), "load_after": list(os.getloadavg())}, save
 
 
-def main(n, out):
+def main(n, out, n_rounds=ROUNDS):
     import harness
 
     start_load = list(os.getloadavg())
     with tempfile.TemporaryDirectory() as folder:
-        rows, saved = [], {}
-        for config in CONFIGS:
-            row, saved[config] = measure(config, n, folder)
-            rows.append(row)
-        ref = np.load(saved["1 process"])
+        cache = Path(folder) / "cache"
+        rounds = []  # rounds[k][config]: that round's row
+        for k in range(n_rounds):
+            rounds.append({})
+            (Path(folder) / str(k)).mkdir()
+            for config in CONFIGS:
+                rounds[k][config], _ = measure(config, n, Path(folder) / str(k), cache if k else None,
+                                               loop=k == 0 and config == "1 process")
+                print(f"round {k + 1} of {n_rounds}, {config}: {rounds[k][config]['run_s']:.2f} s", file=sys.stderr)
+        rows = [dict(rounds[0][config]) for config in CONFIGS]  # the first (cold) round's rows, and its outputs
+        ref = np.load(Path(folder) / "0" / "1_process.npz")
         for row in rows:
-            other = np.load(saved[row["config"]])
+            other = np.load(Path(folder) / "0" / f"{row['config'].replace(' ', '_')}.npz")
             ok = ref["converged"] & other["converged"]
             row["same_status"] = bool(np.array_equal(ref["converged"], other["converged"]))
             row["max_relative_difference"] = float(np.max(np.abs(other["y"][ok] - ref["y"][ok]) /
                                                           np.maximum(np.abs(ref["y"][ok]), 1e-300), initial=0.0))
-    one, loop = rows[0]["points_per_s"], rows[0]["loop_per_point_ms"]
+    loop = rows[0]["loop_per_point_ms"]
     for row in rows:
-        row["speedup"] = row["points_per_s"] / one
+        runs = [r[row["config"]]["run_s"] for r in rounds]
+        row["round_run_s"] = runs
+        row["run_s"] = float(np.median(runs))
+        row["points_per_s"] = n / row["run_s"]
+        row["per_point_ms"] = 1e3 * row["run_s"] / n
         row["per_point_over_loop"] = row["per_point_ms"] / loop
+        row["speedup"] = float(np.median([r["1 process"]["run_s"] / r[row["config"]]["run_s"] for r in rounds]))
+    ratio = {single: [r[single]["run_s"] / r["2 processes"]["run_s"] for r in rounds]
+             for single in ("1 process", "1 process, one thread", "1 process, pinned")}
     report = {"benchmark": f"HALE wing (16 elements), {n} flight points (speed 15-30 m/s, alpha 1-3 deg), chunks of "
-                           f"{CHUNK}", "machine": harness.describe(harness.machine()),
-              "load_average_before": start_load,
-              "load_average_after": list(os.getloadavg()), "outputs": OUTPUTS, "rows": rows}
+                           f"{CHUNK}", "machine": harness.describe(harness.machine()), "rounds": n_rounds,
+              "load_average_before": start_load, "load_average_after": list(os.getloadavg()), "outputs": OUTPUTS,
+              "rows": rows, "two_processes_over": {k: {"rounds": v, "median": float(np.median(v))}
+                                                   for k, v in ratio.items()}}
     lines = [f"# Sweep benchmark: {report['benchmark']}\n", f"Machine: {report['machine']}; load average (1, 5, 15 "
              f"min) {fmt(start_load)} before, {fmt(report['load_average_after'])} after.\n",
-             f"Loop of single solves (1 process, 1 device): {loop:.2f} ms per point, compile "
+             f"Loop of single solves (1 process, 1 device, round 1): {loop:.2f} ms per point, compile "
              f"{rows[0]['loop_compile_s']:.1f} s.\n",
-             f"Run time: the fastest of {REPEATS} sweeps after the first (which compiles); the slowest beside it.\n",
-             "| configuration | processes x devices | compile (s) | run (s), fastest / slowest | points/s | "
-             "per point (ms) | per point / loop | speed-up over 1 process | converged | same as 1 process (rel.) | "
-             "load before, after |",
+             f"{n_rounds} rounds, every configuration once per round in fresh processes; in each the run time is the "
+             f"fastest of {REPEATS} sweeps after the first (which compiles: cold in round 1, from a persistent "
+             "cache after). Run time and speed-up: medians over the rounds; compile: round 1.\n",
+             "| configuration | processes x devices | compile (s) | run (s), median | run (s) per round | points/s | "
+             "per point (ms) | per point / loop | speed-up over 1 process | converged | same as 1 process (rel.) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['config']} | {r['processes']} x {r['devices']} | {r['compile_s']:.1f} | {r['run_s']:.2f} / "
-              f"{max(r['runs_s']):.2f} | "
-              f"{r['points_per_s']:.1f} | {r['per_point_ms']:.2f} | {r['per_point_over_loop']:.2f} | "
-              f"{r['speedup']:.2f} | {r['converged']} of {r['points']} | "
-              f"{'yes' if r['same_status'] else 'NO'}, {r['max_relative_difference']:.1e} | "
-              f"{r['load_before'][0]:.2f}, {r['load_after'][0]:.2f} |" for r in rows]
-    by = {r["config"]: r for r in rows}
-    lines.append(f"\nAim (issue 17): 2 processes at least 1.7x one. Measured: 2 processes (each kept to its core by "
-                 f"`initialize`) {by['2 processes']['speedup']:.2f}x one process and "
-                 f"{by['2 processes']['points_per_s'] / by['1 process, pinned']['points_per_s']:.2f}x one "
-                 f"process pinned to one core; with pin=False {by['2 processes, pin=False']['speedup']:.2f}x (their "
-                 f"XLA thread pools contend for the 2 cores); 2 forced host devices in one process "
-                 f"{by['2 host devices']['speedup']:.2f}x.")
+    lines += [f"| {r['config']} | {r['processes']} x {r['devices']} | {r['compile_s']:.1f} | {r['run_s']:.2f} | "
+              f"{', '.join(f'{v:.2f}' for v in r['round_run_s'])} | {r['points_per_s']:.1f} | "
+              f"{r['per_point_ms']:.2f} | "
+              f"{r['per_point_over_loop']:.2f} | {r['speedup']:.2f} | {r['converged']} of {r['points']} | "
+              f"{'yes' if r['same_status'] else 'NO'}, {r['max_relative_difference']:.1e} |" for r in rows]
+    over = report["two_processes_over"]
+    lines.append(f"\nAim (issue 17): 2 processes at least 1.7x one. Measured (median of the rounds' ratios): 2 "
+                 f"processes (each kept to its core by `initialize`) {over['1 process']['median']:.2f}x one process "
+                 f"as the library starts, {over['1 process, one thread']['median']:.2f}x one process with one thread "
+                 f"(as the `morphjax` command runs) and {over['1 process, pinned']['median']:.2f}x one process "
+                 "pinned to one core; per round: " + "; ".join(
+                     f"{k} {', '.join(f'{v:.2f}' for v in over[k]['rounds'])}" for k in over) + ".")
     harness.write("sweep", report, lines, out)
 
 
@@ -171,12 +200,15 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=256)
     parser.add_argument("-o", "--output", type=Path, default=OUT)
+    parser.add_argument("--rounds", type=int, default=ROUNDS)
     parser.add_argument("--worker", choices=list(CONFIGS), help=argparse.SUPPRESS)
     parser.add_argument("--save", help=argparse.SUPPRESS)
     parser.add_argument("--coordinator", help=argparse.SUPPRESS)
     parser.add_argument("--process-id", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--cache", help=argparse.SUPPRESS)
+    parser.add_argument("--loop", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
-        worker(args.worker, args.points, args.save, args.coordinator, args.process_id)
+        worker(args.worker, args.points, args.save, args.coordinator, args.process_id, args.cache, args.loop)
     else:
-        main(args.points, args.output)
+        main(args.points, args.output, args.rounds)
