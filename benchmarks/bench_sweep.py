@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 OUT = Path(__file__).parent / "results"
 CHUNK = 32
 REPEATS = 5  # timed runs of each sweep (and of the loop) after the first; the fastest counts
-ROUNDS = 5  # every configuration once per round; the first compiles cold
+ROUNDS = 4  # every configuration once per round; the first compiles cold
 INPUTS = ["flight.speed", "flight.alpha"]
 OUTPUTS = ["aero.CL", "aero.CD", "root.bending_moment", "tip.displacement.2"]
 CONFIGS = {"1 process": dict(processes=1, devices=1),
