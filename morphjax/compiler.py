@@ -19,9 +19,9 @@ core, hands them between threads on different cores, which costs more than it ga
 this process a pool of one thread (NPROC=1) and one OpenBLAS thread (JAX's CPU LAPACK, the LU of the Newton
 systems), unless the environment sets them: measured on the same machine, alternating fresh processes, the
 16-element HALE wing's `case_function` solves 11.0-11.6 ms best of five loops of 64 points against
-15.8-21.5 ms with the default pool (three pairs), and `morphjax winglet --quick` 175 s against 199 s, the
-same results to the last digit. The `morphjax` command, the notebooks and the test suite call it (the command
-not with forced host devices, whose sweeps need a larger pool: `morphjax.sweep.host_threads`).
+15.8-21.5 ms with the default pool (three pairs; the same results). The `morphjax` command, the notebooks
+and the test suite call it (the command not with forced host devices, whose sweeps need a larger pool:
+`morphjax.sweep.host_threads`).
 """
 
 import os
