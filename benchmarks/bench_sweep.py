@@ -135,18 +135,19 @@ def main(n, out, n_rounds=ROUNDS):
     start_load = list(os.getloadavg())
     with tempfile.TemporaryDirectory() as folder:
         cache = Path(folder) / "cache"
-        rounds = []  # rounds[k][config]: that round's row
+        rounds, saved = [], {}  # rounds[k][config]: that round's row; saved[config]: round 1's outputs
         for k in range(n_rounds):
             rounds.append({})
             (Path(folder) / str(k)).mkdir()
             for config in CONFIGS:
-                rounds[k][config], _ = measure(config, n, Path(folder) / str(k), cache if k else None,
-                                               loop=k == 0 and config == "1 process")
+                rounds[k][config], save = measure(config, n, Path(folder) / str(k), cache if k else None,
+                                                  loop=k == 0 and config == "1 process")
+                saved.setdefault(config, save)
                 print(f"round {k + 1} of {n_rounds}, {config}: {rounds[k][config]['run_s']:.2f} s", file=sys.stderr)
         rows = [dict(rounds[0][config]) for config in CONFIGS]  # the first (cold) round's rows, and its outputs
-        ref = np.load(Path(folder) / "0" / "1_process.npz")
+        ref = np.load(saved["1 process"])
         for row in rows:
-            other = np.load(Path(folder) / "0" / f"{row['config'].replace(' ', '_')}.npz")
+            other = np.load(saved[row["config"]])
             ok = ref["converged"] & other["converged"]
             row["same_status"] = bool(np.array_equal(ref["converged"], other["converged"]))
             row["max_relative_difference"] = float(np.max(np.abs(other["y"][ok] - ref["y"][ok]) /

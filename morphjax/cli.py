@@ -216,8 +216,9 @@ def main(argv=None):
 
     # this process's threads and XLA:CPU emitters, before JAX's backend starts (`morphjax.compiler`): forced
     # host devices (a sharded sweep) need an intra-op pool of host_threads (morphjax.sweep), else one thread
-    if requested_host_devices() > 1:
-        os.environ.setdefault("NPROC", str(host_threads(requested_host_devices())))
+    devices = requested_host_devices()
+    if devices > 1:
+        os.environ.setdefault("NPROC", str(host_threads(devices)))
     compiler.one_thread()
     compiler.fast_compile()
     parser = argparse.ArgumentParser(prog="morphjax", description=__doc__)

@@ -81,7 +81,8 @@ def test_a_solve_without_float64_names_the_setting():
     assert "converged: True" in out
 
 
-@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="one core: one thread anyway")
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2,
+                    reason="one core: the library process has one thread of each too, nothing to tell apart")
 def test_the_command_runs_with_one_thread_and_the_fast_compiling_emitters(tmp_path):
     """After a solve, SciPy's OpenBLAS (JAX's CPU LAPACK) and XLA:CPU's intra-op pool (its threads are named
     tf_XLAEigen) have one thread each in the `morphjax` command's process and more in a library process of the
