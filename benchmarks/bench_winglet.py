@@ -1,5 +1,6 @@
 """Winglet-study benchmark (issue 14): the whole ATR 42 study (`morphjax winglet`, full and --quick, each in
-a fresh process without a compilation cache, compilation included) and the per-point morphing
+a fresh process without a compilation cache, compilation included; --quick three times, its median, since this
+machine's speed drifts by up to 2x within minutes) and the per-point morphing
 optimisations from the straight winglet, one after another (host-loop GCMMA) against all at once (one
 `jax.vmap` of `minimize_jax`). Writes benchmarks/results/winglet.json and .md.
 Each run records the load before and after it (`harness.Load`). --quick: only the --quick study and the
@@ -9,6 +10,7 @@ Run: .venv/bin/python benchmarks/bench_winglet.py [--skip-full] [--quick] [--out
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -23,9 +25,18 @@ from morphjax.studies import atr42, winglet
 ROOT = Path(__file__).parent.parent
 
 
-def timed_study(quick):
-    """Wall time (s) of `morphjax winglet` in a fresh process without a compilation cache (a user's first run),
-    and its load."""
+QUICK_RUNS = 3  # --quick studies timed; the median is the benchmark's
+
+
+def timed_study(quick, runs=1):
+    """Wall times (s) of `morphjax winglet` run `runs` times, each in a fresh process without a compilation
+    cache (a user's first run), their median and the load of each."""
+    rounds = [_study(quick) for _ in range(runs)]
+    return {"wall_s": statistics.median(r["wall_s"] for r in rounds), "runs": rounds,
+            "relative_energy": rounds[0]["relative_energy"]}
+
+
+def _study(quick):
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "MORPHJAX_CACHE": "off"}
         cmd = [sys.executable, "-m", "morphjax.cli", "winglet", "-o", os.path.join(tmp, "out")]
@@ -61,18 +72,21 @@ def main():
     args = harness.options(__doc__, **{"--skip-full": "leave out the full study"})
     with harness.Load() as load:
         report = {"machine": harness.machine(), "independent_quick": independent(True, 1 if args.quick else 3)}
-        report["quick"] = timed_study(True)
+        report["quick"] = timed_study(True, 1 if args.quick else QUICK_RUNS)
         if not (args.skip_full or args.quick):
             report["full"] = timed_study(False)
     report["load"] = load.record()
     ind = report["independent_quick"]
     lines = harness.header("Winglet study benchmark", report)
-    lines += ["| run | wall (s), compilation included | load before / after (1 min) |", "|---|---|---|"]
+    lines += ["| run | wall (s), compilation included (median of the runs) | each run (s) | load before / after each "
+              "(1 min) |", "|---|---|---|---|"]
     for name in ("quick", "full"):
         if name in report:
             r = report[name]
             lines.append(f"| `morphjax winglet{' --quick' if name == 'quick' else ''}` | {r['wall_s']:.0f} | "
-                         f"{r['load']['before'][0]:.2f} / {r['load']['after'][0]:.2f} |")
+                         + ", ".join(f"{run['wall_s']:.0f}" for run in r["runs"]) + " | "
+                         + ", ".join(f"{run['load']['before'][0]:.2f} / {run['load']['after'][0]:.2f}"
+                                     for run in r["runs"]) + " |")
     lines += ["", f"Per-point morphing optimisations of the --quick mission ({len(ind['loop']['nit'])} points, "
               f"from the straight winglet, compiled first; {harness.load_line(ind['load'])}):", "",
               "| route | compile (s) | best (s) | outer iterations |", "|---|---|---|---|"]
