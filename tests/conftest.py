@@ -14,6 +14,17 @@ from morphjax import cache, compiler
 compiler.fast_compile()
 compiler.one_thread()
 
+# This process's own programs compile with LLVM at -O0 (XLA's xla_backend_optimization_level=0): a test runs a
+# program a few times, and LLVM's optimisations are about half the CPU time of compiling one (measured,
+# 2026-12-21: the trimmed 16-element HALE wing's value-and-Jacobian program 8.5 s of CPU against 16.9 s; it
+# then runs in 13 ms instead of 5-7). Results differ in the last bits only (LLVM fuses multiply-adds at -O2).
+# XLA reads XLA_FLAGS once, when JAX's backend starts, here; then XLA_FLAGS is put back, so that the commands
+# and notebook kernels that tests start compile exactly as a user's do.
+_flags = os.environ.get("XLA_FLAGS", "")
+os.environ["XLA_FLAGS"] = f"{_flags} --xla_backend_optimization_level=0".strip()
+jax.devices()
+os.environ["XLA_FLAGS"] = _flags
+
 # The persistent compilation cache of this test run only: scripts/test.sh makes a new, empty one for each run
 # and exports it in MORPHJAX_CACHE, so the files (and the commands they start) share their compilations and
 # the run starts from a cold cache. Without it (a bare pytest), no cache: the user's own is never touched.
