@@ -141,6 +141,7 @@ def test_bad_inputs_and_outputs_are_refused_naming_the_path():
 
 # --- sweeps ------------------------------------------------------------------------------------------
 
+USER_COMPILATION = {"xla_backend_optimization_level": 3}  # XLA:CPU's default (the same bits), a user's programs
 SWEEP_CASE = hale.case(alpha=2.0, elements=8, steps=10)
 SWEEP_INPUTS = ["flight.speed", "flight.alpha"]
 SWEEP_OUTPUTS = ["tip.displacement.2", "aero.CL", "root.bending_moment"]
@@ -216,8 +217,10 @@ def test_vmapped_solve_queues_points_and_keeps_each_path(n, lanes, monkeypatch):
     def solve(load):
         return solver.solve(cubic, lambda x, dz, p: x + dz, jnp.zeros(1), load, 1.0, options)
 
-    x, status = jax.jit(jax.vmap(solve))(loads)
-    singles = [jax.jit(solve)(load) for load in loads]
+    # bit for bit, as a user's programs compile (XLA's default level; the suite's own compile at -O0,
+    # tests/conftest.py, where the batched and the single programs' round-off differs)
+    x, status = jax.jit(jax.vmap(solve), compiler_options=USER_COMPILATION)(loads)
+    singles = [jax.jit(solve, compiler_options=USER_COMPILATION)(load) for load in loads]
     assert len({int(s[1].steps) for s in singles}) >= min(n, 3) and bool(jnp.all(status.converged))
     np.testing.assert_allclose(x, jnp.stack([s[0] for s in singles]), rtol=1e-14)
     for field in ("iterations", "steps", "load_level", "residual_norm"):
