@@ -34,8 +34,10 @@ def folder():
 def enable(path=None):
     """Turn JAX's persistent compilation cache on in `path` (default `folder()`; nothing when that says
     off) and return the folder in use, or None. A cache the process already uses (set by its host through
-    `jax_compilation_cache_dir`) is left as it is. Programs that compile in under a second are not stored
-    (JAX's `jax_persistent_cache_min_compile_time_secs`)."""
+    `jax_compilation_cache_dir`) is left as it is. Every program is stored, also those that compile in
+    under a second (JAX's `jax_persistent_cache_min_compile_time_secs`, 1 s by default, set to 0): a solve
+    compiles a few small ones beside its big one (the result's strain check, 0.4 s), and reading them is
+    what lets a repeated `morphjax solve` start in a few seconds."""
     if jax.config.jax_compilation_cache_dir:
         return Path(jax.config.jax_compilation_cache_dir)
     path = folder() if path is None else Path(path).expanduser()
@@ -47,4 +49,5 @@ def enable(path=None):
         warnings.warn(f"compilation cache off: cannot create {path} ({exc.strerror})", stacklevel=2)
         return None
     jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return path

@@ -76,13 +76,24 @@ def _write_files(args, case, result):
 
 def check_case(source):
     """Everything that can be checked of a case without solving it: the schema (`load_case`), the mesh and
-    its indices (`build_model`) and the flight condition (Mach from ISA). Returns the `Case`."""
+    its indices (`build_model`, traced abstractly: its checks are on the case's structure, so nothing
+    compiles or runs) and the flight condition (Mach from ISA). Returns the `Case`."""
+    import jax
+
     from morphjax.case import load_case
     from morphjax.model import build_model
-    from morphjax.problem import equilibrium_problem
+    from morphjax.problem import check_flight, flight_condition, problem_config, problem_params, problem_topology
 
     case = load_case(source)
-    equilibrium_problem(case, build_model(case))
+
+    def problem():
+        model = build_model(case)
+        problem_topology(case, model), problem_config(case)
+        return problem_params(case, model)
+
+    jax.eval_shape(problem)
+    if case.flight is not None:
+        check_flight(flight_condition(case))
     return case
 
 

@@ -8,14 +8,15 @@ stiffness, geometry and loads without recompiling.
 from dataclasses import dataclass
 from typing import NamedTuple, Optional
 
-import numpy as np
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from morphjax.rotations import exp_so3
 
 __all__ = [
     "Beam", "Loads", "Mechanisms", "Mesh", "Model", "Sections", "State", "Topology", "build_model", "mesh_chain",
-    "node_index", "section_frame", "undeformed_state",
+    "node_index", "section_frame", "topology_of", "undeformed_state",
 ]
 
 
@@ -297,6 +298,14 @@ def build_model(case):
     beam = Beam(mesh.nodes, T0, l0, C, mech.shear_map.T @ mech.shear, mech.twist_map.T @ mech.twist,
                 fold_axis, jnp.radians(jnp.asarray([f.angle for f in case.fold], dtype=float)))
     return Model(topology, beam, Sections(chord0, axis), loads, mesh, mech)
+
+
+def topology_of(case):
+    """The static `Topology` of a validated `Case` (raising its CaseErrors), from an abstract trace of
+    `build_model` (`jax.eval_shape`): no array is computed, so nothing compiles or runs."""
+    found = []
+    jax.eval_shape(lambda: found.append(build_model(case).topology))
+    return found[0]
 
 
 def _split_hinges(case, mesh):

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from morphjax import equilibrium
-from morphjax.model import build_model
+from morphjax.model import build_model, topology_of
 from morphjax.morphing import gauss_levels, path_integrals
 from morphjax.problem import (case_angles, case_numbers, mechanism_moments, morphing, pitch,
                               problem_config, problem_params, problem_topology, solver_options, with_values)
@@ -160,6 +160,6 @@ def compiled(case):
 
         if len(_COMPILED) >= _CACHE_SIZE:
             _COMPILED.pop(next(iter(_COMPILED)))
-        _COMPILED[key] = jax.jit(run), paths, build_model(case).topology
+        _COMPILED[key] = jax.jit(run), paths, topology_of(case)
     run, paths, topology = _COMPILED[key]
     return run, jnp.asarray([numbers[p] for p in paths], dtype=float), paths, topology

@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 from morphjax import design
 from morphjax.case import load_case
 from morphjax.io import write_json
-from morphjax.model import build_model
+from morphjax.model import topology_of
 from morphjax.morphing import gauss_levels, path_integrals
 from morphjax.sensitivity import case_function
 from morphjax.solver import ConvergenceError
@@ -116,7 +116,7 @@ def original_wing(points, quick):
     (on a CPU the solver takes a vmapped batch's points one after another anyway, and the batched program
     compiles in about twice the time); its shapes at the `shape_points`."""
     cases = [atr42.case(k, winglet=False, dive=d, quick=quick) for k in points for d in (False, True)]
-    topology = build_model(load_case(cases[0])).topology
+    topology = topology_of(load_case(cases[0]))
     outputs = ["aero.drag", "root.bending_moment", *REPORT[:4]]
     outputs += [f"aero.panels.cl.{i}" for i in range(topology.n_elements)]
     outputs += [f"nodes.{q}.{i}.{j}" for q in ("position", "rotation") for i in range(topology.n_chain)
