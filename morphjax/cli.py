@@ -88,7 +88,8 @@ def check_case(source):
 
     def problem():
         model = build_model(case)
-        problem_topology(case, model), problem_config(case)
+        problem_topology(case, model)
+        problem_config(case)
         return problem_params(case, model)
 
     jax.eval_shape(problem)

@@ -17,7 +17,8 @@ compiler.one_thread()
 # This process's own programs compile with LLVM at -O0 (XLA's xla_backend_optimization_level=0): a test runs a
 # program a few times, and LLVM's optimisations are about half the CPU time of compiling one (measured,
 # 2026-12-21: the trimmed 16-element HALE wing's value-and-Jacobian program 8.5 s of CPU against 16.9 s; it
-# then runs in 13 ms instead of 5-7). Results differ in the last bits only (LLVM fuses multiply-adds at -O2).
+# then runs in 13.6 ms instead of 5.2). Results differ in the last bits only (LLVM fuses multiply-adds at the
+# default level).
 # XLA reads XLA_FLAGS once, when JAX's backend starts, here; then XLA_FLAGS is put back, so that the commands
 # and notebook kernels that tests start compile exactly as a user's do.
 _flags = os.environ.get("XLA_FLAGS", "")
