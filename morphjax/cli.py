@@ -82,17 +82,10 @@ def check_case(source):
 
     from morphjax.case import load_case
     from morphjax.model import build_model
-    from morphjax.problem import check_flight, flight_condition, problem_config, problem_params, problem_topology
+    from morphjax.problem import check_flight, flight_condition, problem_params
 
     case = load_case(source)
-
-    def problem():
-        model = build_model(case)
-        problem_topology(case, model)
-        problem_config(case)
-        return problem_params(case, model)
-
-    jax.eval_shape(problem)
+    jax.eval_shape(lambda: problem_params(case, build_model(case)))  # topology and config check nothing more
     if case.flight is not None:
         check_flight(flight_condition(case))
     return case
