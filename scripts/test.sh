@@ -12,16 +12,20 @@ bash scripts/setup.sh
 # a new, empty compilation cache shared by this run's test files (tests/conftest.py), removed afterwards
 MORPHJAX_CACHE="$(mktemp -d -t morphjax-test-cache.XXXXXX)"
 export MORPHJAX_CACHE
+# a folder the test files share for what is made once per run (tests/conftest.py: the `winglet --quick` run)
+MORPHJAX_TEST_SHARED="$(mktemp -d -t morphjax-test-shared.XXXXXX)"
+export MORPHJAX_TEST_SHARED
 logs="$(mktemp -d -t morphjax-test-logs.XXXXXX)"
-trap 'rm -rf "$MORPHJAX_CACHE" "$logs"' EXIT
+trap 'rm -rf "$MORPHJAX_CACHE" "$MORPHJAX_TEST_SHARED" "$logs"' EXIT
 .venv/bin/ruff check morphjax tests benchmarks
 if [ "$#" -gt 0 ]; then
   .venv/bin/python -m pytest "$@"
   exit
 fi
 export logs
-# the longest files first (the README's file times), so that the two queues end together; then the rest
-longest="morphing notebooks solver sensitivity design aeroelastic winglet grid"
+# the longest files first (the README's file times), so that the two queues end together, test_winglet.py early:
+# it makes the suite's one `winglet --quick` run (tests/conftest.py), which test_notebooks.py reads too; then the rest
+longest="morphing winglet notebooks solver sensitivity design aeroelastic grid"
 { for name in $longest; do [ -f "tests/test_$name.py" ] && echo "tests/test_$name.py"; done
   printf '%s\n' tests/test_*.py; } | awk '!seen[$0]++' | xargs -P "${JOBS:-2}" -I{} bash -c '
   file="{}"; log="$logs/$(basename "$file").log"

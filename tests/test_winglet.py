@@ -3,24 +3,21 @@ KKT residuals, morphing at least as good as both fixed winglets, reported number
 `atr42.case` and `solve_case`, energy measures that add up, and a resumed run equal to an uninterrupted one."""
 
 import json
-import shutil
 
 import numpy as np
 import pytest
 
-from morphjax import cli
 from morphjax.api import actuation_energy, solve_case
-from morphjax.studies import atr42, winglet
+from morphjax.studies import atr42
 
 WINGLETS = ("morphing", "fixed_flight", "fixed_cruise")
 
 
 @pytest.fixture(scope="module")
-def study(tmp_path_factory):
-    """One quick run through the command line (results.json, report, figures, CSV)."""
-    out = tmp_path_factory.mktemp("winglet")
-    assert cli.main(["winglet", "-o", str(out), "--quick"]) == 0
-    return out, json.loads((out / "results.json").read_text())
+def study(quick_winglet_run):
+    """The suite's quick run through the command line (`quick_winglet_run`: results.json, report, figures,
+    CSV) and its results."""
+    return quick_winglet_run, json.loads((quick_winglet_run / "results.json").read_text())
 
 
 def test_outputs_written(study):
@@ -154,16 +151,17 @@ def winglet_potential(case):
     return u - float(np.sum(np.asarray(model.loads.force) * np.asarray(sol.state.x - model.beam.x0)))
 
 
-def test_resumed_run_equals_uninterrupted(study, tmp_path):
+def test_resumed_run_equals_uninterrupted(study, tmp_path, user_command):
     """A run interrupted after the fixed winglets (its checkpoint holds only the pieces done by then) and
-    resumed ends with the same results as the uninterrupted run."""
+    resumed (`morphjax winglet --quick --resume`, compiled as the uninterrupted run was) ends with the same
+    results as the uninterrupted run."""
     out, results = study
     data = json.loads((out / "checkpoint.json").read_text())
     keep = ["original wing", "fixed_flight", "fixed_cruise", "morphing point 1"]
     data["pieces"] = {k: v for k, v in data["pieces"].items() if k in keep}
-    shutil.copy(out / "results.json", tmp_path / "uninterrupted.json")
     (tmp_path / "checkpoint.json").write_text(json.dumps(data))
-    resumed = winglet.run(tmp_path, quick=True, resume=True, progress=False)
+    user_command("winglet", "--quick", "--resume", "-o", tmp_path)
+    resumed = json.loads((tmp_path / "results.json").read_text())
     for key in ("cases", "actuation", "loads", "rbm_allow", "mission", "shapes"):
         assert resumed[key] == results[key], key
 
