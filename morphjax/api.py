@@ -161,15 +161,15 @@ def solve_case(source, raise_on_failure=True, start=None, energy=False):
         flight = flight_condition(case)
         check_flight(flight)
         mach = float(flight.mach)
-    run, x, paths, topology = compiled(case)
-    tree, state, beam = jax.device_get(run(x, None if start is None else start_state(case, build_model(case), start)))
+    run, x, paths = compiled(case)
+    tree, strains = jax.device_get(run(x, None if start is None else start_state(case, build_model(case), start)))
     tree = python(tree)
     panel_cl = tree["aero"]["panels"]["cl"] if "aero" in tree else None
     result = Result({"title": case.title, **{k: tree.pop(k) for k in ("converged", "load_level", "iterations",
                                                                        "steps", "residual_norm", "singular",
                                                                        "fallback")},
                      **{k: tree.pop(k) for k in ("nodes", "tip", "root")},
-                     "warnings": model_warnings(topology, beam, state, panel_cl, mach), **tree})
+                     "warnings": model_warnings(strains, panel_cl, mach), **tree})
     if not np.isfinite(result["residual_norm"]):
         result["residual_norm"] = None
     if not result["converged"]:

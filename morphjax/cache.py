@@ -7,15 +7,24 @@ same program reads it from disk instead. The command line turns it on (`morphjax
 
 Where: the environment variable MORPHJAX_CACHE names the folder; `off` (or 0, none, false) turns the cache
 off; unset, the user's cache folder, $XDG_CACHE_HOME/morphjax/jax (default ~/.cache/morphjax/jax).
+
+JAX's cache is keyed by the lowered program, so a process still traces and lowers the solver (about 2 s)
+before it can read the compiled one. `stored_program` keeps a case family's lowered program there too
+(`jax.export`, in the folder's `morphjax/`), so that a repeated solve skips those as well.
 """
 
+import functools
+import hashlib
 import os
 import warnings
 from pathlib import Path
 
 import jax
+import jaxlib
 
-__all__ = ["enable", "folder"]
+from morphjax.io import write_atomic
+
+__all__ = ["enable", "folder", "stored_program"]
 
 OFF = ("off", "0", "none", "false", "no")
 
@@ -51,3 +60,44 @@ def enable(path=None):
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return path
+
+
+@functools.cache
+def _source_digest():
+    """A digest of morphjax's own source files: a stored program is valid for the code that made it only."""
+    digest = hashlib.sha256()
+    root = Path(__file__).parent
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def stored_program(name, fun, *args):
+    """jit(fun) at the shapes of `args` (arrays), kept as a program in the cache folder in use (`enable`), or
+    None when the cache is off. The program is `jax.export`'s serialized StableHLO, in a file named by a
+    digest of `name` (which must say everything static that fun's program depends on), the versions of jax
+    and jaxlib, the backend, float64 and morphjax's source: a process that finds it calls it without tracing
+    fun (its compilation then read from JAX's cache); one that does not exports fun and writes the file
+    (atomically). Returns a jitted function of arrays like args, with fun's outputs."""
+    folder = jax.config.jax_compilation_cache_dir
+    if not folder:
+        return None
+    from jax import export
+
+    key = repr((name, jax.__version__, jaxlib.__version__, jax.default_backend(), jax.config.jax_enable_x64,
+                _source_digest()))
+    path = Path(folder) / "morphjax" / f"{hashlib.sha256(key.encode()).hexdigest()}.jaxexport"
+    exported = None
+    if path.is_file():
+        try:
+            exported = export.deserialize(bytearray(path.read_bytes()))
+        except Exception as exc:  # noqa: BLE001 (a damaged file is made again, whatever the damage)
+            warnings.warn(f"compilation cache: {path} unreadable ({exc}), made again", stacklevel=2)
+    if exported is None:
+        exported = export.export(jax.jit(fun))(*(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in args))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(path, lambda f: f.write(exported.serialize()))
+        except OSError as exc:
+            warnings.warn(f"compilation cache: cannot write {path} ({exc.strerror})", stacklevel=2)
+    return jax.jit(exported.call)

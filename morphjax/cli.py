@@ -63,14 +63,18 @@ FILES = (("plot", "--plot", "the deformed wing and its spanwise lift, twist and 
 
 
 def _write_files(args, case, result):
-    """The --plot, --vtk, --csv and --panels-csv files of a converged result."""
-    from morphjax import export, plot
-
-    writers = {"plot": plot.wing, "vtk": export.write_vtk, "csv": export.nodes_csv, "panels_csv": export.panels_csv}
+    """The --plot, --vtk, --csv and --panels-csv files of a converged result (matplotlib and meshio imported
+    only when asked for: they take longer to import than a repeated solve takes to run)."""
     for name, option, _ in FILES:
         path = getattr(args, name)
         if path is not None:
-            writers[name](path, case, result)
+            if name == "plot":
+                from morphjax.plot import wing as write
+            else:
+                from morphjax import export
+
+                write = {"vtk": export.write_vtk, "csv": export.nodes_csv, "panels_csv": export.panels_csv}[name]
+            write(path, case, result)
             print(f"  {option[2:]:17s} {path}")
 
 

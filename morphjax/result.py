@@ -6,12 +6,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from morphjax import equilibrium
-from morphjax.model import build_model, topology_of
+from morphjax import cache, equilibrium
+from morphjax.model import build_model
 from morphjax.morphing import gauss_levels, path_integrals
 from morphjax.problem import (case_angles, case_numbers, mechanism_moments, morphing, pitch,
                               problem_config, problem_params, problem_topology, solver_options, with_values)
 from morphjax.rotations import log_so3
+from morphjax.validity import section_strains
 
 __all__ = ["KINDS", "Result", "aero_result", "compiled", "evaluate", "mechanism_angles",
            "morphing_result", "path_moments", "status_result", "structure_result"]
@@ -122,7 +123,7 @@ def morphing_result(case, model, state, energy):
 
 def evaluate(case, values, start=None, energy=False):
     """The result tree of `case` with the numbers at the dotted input paths of `values` (possibly tracers)
-    put in: (result, solver status, solver state, beam). Everything but the topology, the solver settings
+    put in: (result, solver status, solver state, model). Everything but the topology, the solver settings
     and the trim flag (taken from `case`) traces; start: a solver state of the same mesh (warm start);
     energy: add the morphing work and energy (`morphing_result`)."""
     traced = with_values(case, values)
@@ -137,29 +138,42 @@ def evaluate(case, values, start=None, energy=False):
                    "max_alpha": jnp.asarray(case.solver.max_alpha, dtype=float), "aero": aero_result(sol.aero)}
     if morphing(case):
         result["morphing"] = morphing_result(traced, model, sol.state, energy)
-    return result, sol.status, sol.state, model.beam
+    return result, sol.status, sol.state, model
 
 
-_COMPILED = {}  # case family -> (jitted evaluation, input paths, topology)
+_COMPILED = {}  # case family -> (run, input paths)
 _CACHE_SIZE = 32
 
 
 def compiled(case):
-    """The jitted `run(x, start) -> (result, state, beam)` of the case family of `case` (same static rest,
-    any numbers: `problem.case_numbers`; without the morphing work and energy), compiled once per family and
-    kept (the last 32 families), the case's number vector x, its input paths (x's entries) and its topology."""
+    """`run(x, start) -> (result, strains)` of the case family of `case` (same static rest, any numbers:
+    `problem.case_numbers`; without the morphing work and energy): the result tree and the element strains
+    (`validity.section_strains`) at the solution, compiled once per family and kept (the last 32 families);
+    the case's number vector x and its input paths (x's entries).
+
+    With the persistent compilation cache on (`cache.enable`), the cold solve `run(x, None)` is the family's
+    stored program (`cache.stored_program`): a later process reads it and its compilation from the cache
+    folder instead of tracing the solver again (a repeated `morphjax solve` of the same mesh), the same
+    program and the same numbers."""
     # the family without energy_points, which this evaluation does not use (`api.energy_path` does)
     numbers, key = case_numbers(case.model_copy(update={"solver": case.solver.model_copy(update={"energy_points": 1})}))
     key = (key, case.flight is not None and case.flight.weight > 0.0)
+    paths = tuple(numbers)
+    x = jnp.asarray([numbers[p] for p in paths], dtype=float)
     if key not in _COMPILED:
-        paths = tuple(numbers)
+
+        def evaluation(x, start):
+            result, _, state, model = evaluate(case, dict(zip(paths, x)), start)
+            return result, section_strains(model.topology, model.beam, state)
+
+        warm = jax.jit(evaluation)
+        cold = cache.stored_program(f"evaluate {key!r}", lambda x: evaluation(x, None), x)
 
         def run(x, start):
-            result, _, state, beam = evaluate(case, dict(zip(paths, x)), start)
-            return result, state, beam
+            return cold(x) if start is None and cold is not None else warm(x, start)
 
         if len(_COMPILED) >= _CACHE_SIZE:
             _COMPILED.pop(next(iter(_COMPILED)))
-        _COMPILED[key] = jax.jit(run), paths, topology_of(case)
-    run, paths, topology = _COMPILED[key]
-    return run, jnp.asarray([numbers[p] for p in paths], dtype=float), paths, topology
+        _COMPILED[key] = run, paths
+    run, paths = _COMPILED[key]
+    return run, x, paths

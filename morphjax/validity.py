@@ -33,11 +33,11 @@ def mach_warning(mach):
     return None
 
 
-def model_warnings(topology, beam, state, panel_cl=None, mach=None):
-    """Departures from the model's validity at a state, as messages: element strains above STRAIN_LIMIT,
-    section |cl| above CL_LIMIT, Mach above MACH_WARN. Host side (returns Python strings)."""
+def model_warnings(strains, panel_cl=None, mach=None):
+    """Departures from the model's validity at a state, as messages: element strains (`section_strains`)
+    above STRAIN_LIMIT, section |cl| above CL_LIMIT, Mach above MACH_WARN. Host side (returns Python strings)."""
     out = []
-    strains = np.abs(np.asarray(section_strains(topology, beam, state)))
+    strains = np.abs(np.asarray(strains))
     for j, name in enumerate(("axial", "shear (chordwise)", "shear (normal)")):
         worst = strains[:, :, j].max(axis=1)
         bad = np.flatnonzero(worst > STRAIN_LIMIT)

@@ -191,23 +191,34 @@ def test_sweep_killed_and_resumed_gives_identical_results(tmp_path):
 
 def test_compilation_cache_is_kept_between_runs(tmp_path):
     """`morphjax solve` keeps its compiled programs in MORPHJAX_CACHE (real processes): the first run stores
-    them, a second identical run finds every one (it stores nothing new) and prints the same result;
-    `--no-cache` and MORPHJAX_CACHE=off store nothing. Without a cache this test fails on the first assert."""
+    them and the case family's lowered program (`cache.stored_program`, in morphjax/), a second identical run
+    finds every one (it stores nothing new) and writes the same result, to the last bit, as a run without the
+    cache (which traces and compiles everything itself); `--no-cache` and MORPHJAX_CACHE=off store nothing. A
+    damaged stored program is said and made again. Without a cache this test fails on the first assert."""
     path = write(tmp_path / "case.toml", TINY)
     folder = tmp_path / "cache"
 
     def solve(*flags, cache=str(folder)):
-        done = subprocess.run([sys.executable, "-m", "morphjax.cli", *flags, "solve", path], capture_output=True,
-                              text=True, env={**ENV, "MORPHJAX_CACHE": cache}, timeout=300)
+        out = tmp_path / "result.json"
+        done = subprocess.run([sys.executable, "-m", "morphjax.cli", *flags, "solve", path, "-o", out],
+                              capture_output=True, text=True, env={**ENV, "MORPHJAX_CACHE": cache}, timeout=300)
         assert done.returncode == 0, done.stderr
-        return done.stdout
+        return json.loads(out.read_text()), done.stderr
 
-    first = solve()
-    stored = sorted(p.name for p in folder.iterdir())
+    def contents():
+        return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
+
+    first, _ = solve()
+    stored = contents()
     assert stored, "nothing was stored in the compilation cache"
-    assert solve() == first
-    assert sorted(p.name for p in folder.iterdir()) == stored
+    programs = [name for name in stored if name.startswith("morphjax/") and name.endswith(".jaxexport")]
+    assert len(programs) == 1, stored
+    assert solve()[0] == first
+    assert contents() == stored
     other = tmp_path / "other"
     solve("--no-cache", cache=str(other))
     assert not other.exists()
-    assert solve(cache="off") == first and sorted(p.name for p in folder.iterdir()) == stored
+    assert solve(cache="off")[0] == first and contents() == stored
+    (folder / programs[0]).write_bytes(b"not a program")
+    again, said = solve()
+    assert again == first and "unreadable" in said and (folder / programs[0]).stat().st_size > 1000
