@@ -45,7 +45,7 @@ def enable(path=None):
     off) and return the folder in use, or None. A cache the process already uses (set by its host through
     `jax_compilation_cache_dir`) is left as it is. Every program is stored, also those that compile in
     under a second (JAX's `jax_persistent_cache_min_compile_time_secs`, 1 s by default, set to 0): a solve
-    compiles a few small ones beside its big one (the result's strain check, 0.4 s), and reading them is
+    compiles a few small ones beside its big one (converting the case's numbers), and reading them is part of
     what lets a repeated `morphjax solve` start in a few seconds."""
     if jax.config.jax_compilation_cache_dir:
         return Path(jax.config.jax_compilation_cache_dir)

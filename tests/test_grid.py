@@ -123,14 +123,13 @@ def same_table(a, b, rtol=1e-12):
                 assert float(x[name]) == pytest.approx(float(y[name]), rel=rtol, abs=1e-300), name
 
 
-def test_two_processes_give_the_single_process_sweep(case_file, two_processes, tmp_path):
+def test_two_processes_give_the_single_process_sweep(case_file, two_processes, tmp_path, user_command):
     """Each process solves its shares on its own device; process 0 writes the one CSV: equal to one
     process's to 1e-12, statuses included (a `morphjax sweep` of its own, compiled as a user's like the two
-    processes: the test process's programs compile at -O0, tests/conftest.py, and the residual norm of a
-    converged point is round-off that another compilation changes)."""
+    processes (`user_command`): the test process's programs compile at -O0, tests/conftest.py, and the
+    residual norm of a converged point is round-off that another compilation changes)."""
     single = tmp_path / "single.csv"
-    subprocess.run([sys.executable, "-m", "morphjax.cli", "sweep", str(case_file), *GRID, "-o", str(single)], env=ENV,
-                   check=True, capture_output=True, timeout=1800)
+    user_command("sweep", case_file, *GRID, "-o", single, timeout=1800)
     same_table(rows(two_processes[0]), rows(single))
     assert sorted(p.name for p in two_processes[0].parent.iterdir()) == [  # one CSV, one checkpoint, no leftovers
         "two.0.log", "two.1.log", "two.csv", "two.npz"]
