@@ -127,7 +127,7 @@ def energy_path(case, run, x, paths):
     angle = np.isin(np.asarray(paths), list(angles))
     moments = []
     for level in levels[0]:
-        tree = jax.device_get(run(jnp.where(angle, level * x, x), None)[0])
+        tree = jax.device_get(run(jnp.where(angle, level * x, x))[0])
         if not tree["converged"]:
             return None
         moments.append([m["moment"] for kind in KINDS for m in tree["morphing"][kind]])

@@ -72,13 +72,15 @@ def _source_digest():
     return digest.hexdigest()
 
 
-def stored_program(name, fun, *args):
-    """jit(fun) at the shapes of `args` (arrays), kept as a program in the cache folder in use (`enable`), or
-    None when the cache is off. The program is `jax.export`'s serialized StableHLO, in a file named by a
-    digest of `name` (which must say everything static that fun's program depends on), the versions of jax
-    and jaxlib, the backend, float64 and morphjax's source: a process that finds it calls it without tracing
-    fun (its compilation then read from JAX's cache); one that does not exports fun and writes the file
-    (atomically). Returns a jitted function of arrays like args, with fun's outputs."""
+def stored_program(name, fun, shapes):
+    """jit(fun) kept as a program in the cache folder in use (`enable`): (program, its arguments' shapes), or
+    None when the cache is off. shapes: a function giving fun's arguments as `jax.ShapeDtypeStruct`s (a
+    tuple), called only to make the program. The program is `jax.export`'s serialized StableHLO, in a file
+    named by a digest of `name` (which must say everything static that fun's program depends on), the
+    versions of jax and jaxlib, the backend, float64 and morphjax's source: a process that finds it calls it
+    without tracing fun (its compilation then read from JAX's cache); one that does not exports fun and
+    writes the file (atomically). The program is a jitted function of arrays shaped as those arguments, with
+    fun's outputs."""
     folder = jax.config.jax_compilation_cache_dir
     if not folder:
         return None
@@ -94,10 +96,11 @@ def stored_program(name, fun, *args):
         except Exception as exc:  # noqa: BLE001 (a damaged file is made again, whatever the damage)
             warnings.warn(f"compilation cache: {path} unreadable ({exc}), made again", stacklevel=2)
     if exported is None:
-        exported = export.export(jax.jit(fun))(*(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in args))
+        exported = export.export(jax.jit(fun))(*shapes())
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             write_atomic(path, lambda f: f.write(exported.serialize()))
         except OSError as exc:
             warnings.warn(f"compilation cache: cannot write {path} ({exc.strerror})", stacklevel=2)
-    return jax.jit(exported.call)
+    args, _ = exported.in_tree.unflatten(exported.in_avals)
+    return jax.jit(exported.call), args

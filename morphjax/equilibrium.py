@@ -256,11 +256,12 @@ def update(topology, config, beam, state, dz):
 
 
 @partial(jax.jit, static_argnames=("topology", "config", "options"))
-def solve(topology, config, params, options=solver.Options(), start=None):
+def solve(topology, config, params, options=solver.Options(), start=None, warm=True):
     """Static equilibrium, structural or aeroelastic (with a surface in `params`): continuation in the loads
-    and the dynamic pressure from 0 to 1, or from `start` (a `State` of the same mesh, `solver.solve`); a
-    `Solution`. The state (and all that follows from it) is differentiable in every number of `params` by
-    implicit differentiation (`implicit.root`), in forward and reverse mode and under `jax.vmap`."""
+    and the dynamic pressure from 0 to 1, or from `start` (a `State` of the same mesh, `solver.solve`) where
+    `warm` (a traced bool: one program for both); a `Solution`. The state (and all that follows from it) is
+    differentiable in every number of `params` by implicit differentiation (`implicit.root`), in forward and
+    reverse mode and under `jax.vmap`."""
     aerodynamic = params.surface is not None
     if config.trim and not aerodynamic:
         raise ValueError("a trimmed problem needs a lifting surface (Params.surface)")
@@ -273,7 +274,7 @@ def solve(topology, config, params, options=solver.Options(), start=None):
         equations,
         lambda s, dz, p: update(topology, config, p.beam, s, dz),
         jax.lax.stop_gradient(initial_state(topology, config, params)), jax.lax.stop_gradient(params),
-        characteristic_length(params.beam), options, start, UNLOADED_SIGN, factors=True)
+        characteristic_length(params.beam), options, start, UNLOADED_SIGN, factors=True, warm=warm)
     state = implicit.root(lambda s, p: equations(s, p, 1.0, tangent=False)[0], partial(state_tangent, topology),
                           state, params, factors)
     lam = levels(status.load_level, config.staged)[1]

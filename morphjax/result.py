@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from morphjax import cache, equilibrium
-from morphjax.model import build_model
+from morphjax.model import State, build_model
 from morphjax.morphing import gauss_levels, path_integrals
 from morphjax.problem import (case_angles, case_numbers, mechanism_moments, morphing, pitch,
                               problem_config, problem_params, problem_topology, solver_options, with_values)
@@ -121,17 +121,18 @@ def morphing_result(case, model, state, energy):
     return out
 
 
-def evaluate(case, values, start=None, energy=False):
+def evaluate(case, values, start=None, energy=False, warm=True):
     """The result tree of `case` with the numbers at the dotted input paths of `values` (possibly tracers)
     put in: (result, solver status, solver state, model). Everything but the topology, the solver settings
-    and the trim flag (taken from `case`) traces; start: a solver state of the same mesh (warm start);
-    energy: add the morphing work and energy (`morphing_result`)."""
+    and the trim flag (taken from `case`) traces; start: a solver state of the same mesh, a warm start where
+    `warm` (a traced bool: one program for both); energy: add the morphing work and energy
+    (`morphing_result`)."""
     traced = with_values(case, values)
     model = build_model(traced)
     options = solver_options(case)
     topology, config, params = problem_topology(case, model), problem_config(case), problem_params(traced, model)
 
-    sol = equilibrium.solve(topology, config, params, options, start)
+    sol = equilibrium.solve(topology, config, params, options, start, warm)
     result = {**status_result(sol.status), **structure_result(model, sol.state, sol.reaction)}
     if case.flight is not None:
         result |= {"alpha": jnp.degrees(sol.state.alpha), "trimmed": jnp.asarray(config.trim),
@@ -145,16 +146,28 @@ _COMPILED = {}  # case family -> (run, input paths)
 _CACHE_SIZE = 32
 
 
-def compiled(case):
-    """`run(x, start) -> (result, strains)` of the case family of `case` (same static rest, any numbers:
-    `problem.case_numbers`; without the morphing work and energy): the result tree and the element strains
-    (`validity.section_strains`) at the solution, compiled once per family and kept (the last 32 families);
-    the case's number vector x and its input paths (x's entries).
+def state_shapes(case):
+    """The shapes of the solver state (`equilibrium.initial_state`) of `case`, a tuple of
+    `jax.ShapeDtypeStruct`s (the `model.State`'s leaves), from an abstract trace: nothing is computed."""
+    def state():
+        model = build_model(case)
+        return equilibrium.initial_state(problem_topology(case, model), problem_config(case),
+                                         problem_params(case, model))
 
-    With the persistent compilation cache on (`cache.enable`), the cold solve `run(x, None)` is the family's
-    stored program (`cache.stored_program`): a later process reads it and its compilation from the cache
-    folder instead of tracing the solver again (a repeated `morphjax solve` of the same mesh), the same
-    program and the same numbers."""
+    return tuple(jax.tree_util.tree_leaves(jax.eval_shape(state)))
+
+
+def compiled(case):
+    """`run(x, start=None) -> (result, strains)` of the case family of `case` (same static rest, any numbers:
+    `problem.case_numbers`; without the morphing work and energy): the result tree and the element strains
+    (`validity.section_strains`) at the solution, solved cold or from `start` (a `model.State` of the same
+    mesh) by one program, compiled once per family and kept (the last 32 families); the case's number vector
+    x and its input paths (x's entries).
+
+    With the persistent compilation cache on (`cache.enable`), the program is the family's stored program
+    (`cache.stored_program`): a later process reads it and its compilation from the cache folder instead of
+    tracing the solver again (a repeated `morphjax solve` of the same mesh), the same program and the same
+    numbers."""
     # the family without energy_points, which this evaluation does not use (`api.energy_path` does)
     numbers, key = case_numbers(case.model_copy(update={"solver": case.solver.model_copy(update={"energy_points": 1})}))
     key = (key, case.flight is not None and case.flight.weight > 0.0)
@@ -162,15 +175,20 @@ def compiled(case):
     x = jnp.asarray([numbers[p] for p in paths], dtype=float)
     if key not in _COMPILED:
 
-        def evaluation(x, start):
-            result, _, state, model = evaluate(case, dict(zip(paths, x)), start)
+        def evaluation(x, start, warm):
+            result, _, state, model = evaluate(case, dict(zip(paths, x)), State(*start), warm=warm)
             return result, section_strains(model.topology, model.beam, state)
 
-        warm = jax.jit(evaluation)
-        cold = cache.stored_program(f"evaluate {key!r}", lambda x: evaluation(x, None), x)
+        def shapes():
+            return (jax.ShapeDtypeStruct(x.shape, x.dtype), state_shapes(case), jax.ShapeDtypeStruct((), bool))
 
-        def run(x, start):
-            return cold(x) if start is None and cold is not None else warm(x, start)
+        program = cache.stored_program(f"evaluate {key!r}", evaluation, shapes)
+        program, (_, cold, _) = program or (jax.jit(evaluation), shapes())
+        cold = tuple(jnp.zeros(a.shape, a.dtype) for a in cold)  # unused: the solve starts from the model
+
+        def run(x, start=None):
+            start = cold if start is None else tuple(jax.tree_util.tree_leaves(start))
+            return program(x, start, jnp.asarray(start is not cold))
 
         if len(_COMPILED) >= _CACHE_SIZE:
             _COMPILED.pop(next(iter(_COMPILED)))

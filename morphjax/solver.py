@@ -112,15 +112,17 @@ def _start(state0, options, factors):
                   jnp.array(0.0), no, nan, state0, no, no, factors)
 
 
-def _init(options, template, state0, start=None, sign=None):
-    """The loop state of a cold solve from state0, or of a warm one: a single step to lam = 1 from `start`,
-    whose tangent must keep `sign` (the sign of det J at state0, lam = 0), else it starts again cold.
-    template: the shapes of the factors (`jax.eval_shape`), carried as zeros until a step converges."""
+def _init(options, template, state0, start=None, sign=None, warm=None):
+    """The loop state of a cold solve from state0, or, where `warm` (a traced bool), of a warm one: a single
+    step to lam = 1 from `start`, whose tangent must keep `sign` (the sign of det J at state0, lam = 0), else
+    it starts again cold. template: the shapes of the factors (`jax.eval_shape`), carried as zeros until a
+    step converges."""
     c = _start(state0, options, jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), template))
     if start is None:
         return c
     one = jnp.array(1.0)
-    return c._replace(state=start, base=start, dlam=one, target=one, sign0=sign, warm=jnp.array(True))
+    return lanes.select(warm, c._replace(state=start, base=start, dlam=one, target=one, sign0=sign,
+                                         warm=jnp.array(True)), c)
 
 
 def _running(options, c):
@@ -218,7 +220,8 @@ def require_float64():
                            "jax.config.update('jax_enable_x64', True) before solving")
 
 
-def solve(residual, update, state0, params, length, options=Options(), start=None, sign=None, factors=False):
+def solve(residual, update, state0, params, length, options=Options(), start=None, sign=None, factors=False,
+          warm=True):
     """Continuation in lam from 0 to 1 (adaptive steps, Newton at each, `_iteration`); returns (state at the
     last converged level, Status). length: a characteristic length (m) for the increment test.
 
@@ -226,7 +229,8 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
     Newton step straight to lam = 1. It is accepted when it converges with the sign of det J that the
     tangent has at state0, lam = 0 (the branch of the cold path): `sign` where the caller knows it, else
     evaluated once, before the loop; otherwise the solve starts again cold from state0 and says so
-    (`Status.fallback`).
+    (`Status.fallback`). warm: whether to use `start` (a bool, possibly traced: False solves cold, so that one
+    compiled program serves both).
 
     factors=True: (state, Status, factors), the factors (`linear.Factors`) of the last J the converged solve
     evaluated, J(z_k, params, 1): at the returned state z itself when the last iteration's residual or
@@ -250,7 +254,7 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
     if start is not None:
         if sign is None:
             sign = linear.factor(residual(args[0], args[1], zero)[1], kind)[1]
-        args += (jax.lax.stop_gradient(start), jnp.asarray(sign, float))
+        args += (jax.lax.stop_gradient(start), jnp.asarray(sign, float), jnp.asarray(warm, bool))
     out = run(*args)
     return out if factors else out[:2]
 

@@ -146,7 +146,8 @@ def test_a_lost_process_is_reported_and_a_rerun_completes_only_the_missing_point
     assert start(case_file, out, 0, free_port(), log, timeout=5).wait(timeout=300) != 0 and not out.exists()
     assert any(m in log.read_text() for m in LOST), log.read_text()
     port, logs = free_port(), [tmp_path / "killed.0.log", tmp_path / "killed.1.log"]
-    children = [start(case_file, out, i, port, logs[i], timeout=60) for i in range(2)]
+    # --timeout 20: also how long the survivor waits for the heartbeat of the killed one
+    children = [start(case_file, out, i, port, logs[i], timeout=20) for i in range(2)]
     while "sweep:" not in logs[0].read_text() and children[0].poll() is None:  # both connected, solving
         time.sleep(0.05)
     children[1].kill()

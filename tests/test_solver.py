@@ -109,14 +109,27 @@ def close(a, b, rtol=1e-8):
 
 
 def test_warm_start_of_a_structural_case_through_solve_case():
-    """solve_case(case, start=result): the cold answer to 1e-8 in fewer iterations, from a nearby load."""
+    """solve_case(case, start=result): the cold answer to 1e-8 in fewer iterations, from a nearby load, by the
+    case family's one program (`result.compiled`): the warm start compiles no second solve."""
     beam = {"start": [0, 0, 0], "end": [0, 1.0, 0], "elements": 20, "EA": 1e8, "GA_chord": 1e8, "GA_normal": 1e8,
             "GJ": 1.0, "EI_flap": 1.0, "EI_edge": 10.0}
     near = solve_case({"segment": [beam], "load": [{"node": -1, "force": [0.0, 0.0, 2.9]}]})
     case = {"segment": [beam], "load": [{"node": -1, "force": [0.0, 0.0, 3.0]}]}
-    cold, warm = solve_case(case), solve_case(case, start=near)
+    cold = solve_case(case)
+    compiles = []
+
+    def listener(event, duration, **info):  # the family's program: jit(evaluation), or jit(call) where stored
+        if event.endswith("backend_compile_duration") and info.get("fun_name") in ("jit(evaluation)", "jit(call)"):
+            compiles.append((info["fun_name"], duration))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        warm = solve_case(case, start=near)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
     close(warm["nodes"]["position"], cold["nodes"]["position"])
     assert not warm["fallback"] and warm["iterations"] < cold["iterations"]
+    assert not compiles, compiles
 
 
 @pytest.mark.parametrize("name,cold_case,near_case", [
