@@ -184,7 +184,7 @@ def compiled(case):
 
         program = cache.stored_program(f"evaluate {key!r}", evaluation, shapes)
         program, (_, cold, _) = program or (jax.jit(evaluation), shapes())
-        cold = tuple(jnp.zeros(a.shape, a.dtype) for a in cold)  # unused: the solve starts from the model
+        cold = tuple(np.zeros(a.shape, a.dtype) for a in cold)  # unused: the solve starts from the model
 
         def run(x, start=None):
             start = cold if start is None else tuple(jax.tree_util.tree_leaves(start))
