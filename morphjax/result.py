@@ -188,7 +188,7 @@ def compiled(case):
 
         def run(x, start=None):
             start = cold if start is None else tuple(jax.tree_util.tree_leaves(start))
-            return program(x, start, jnp.asarray(start is not cold))
+            return program(x, start, np.asarray(start is not cold))
 
         if len(_COMPILED) >= _CACHE_SIZE:
             _COMPILED.pop(next(iter(_COMPILED)))

@@ -112,7 +112,7 @@ def _start(state0, options, factors):
                   jnp.array(0.0), no, nan, state0, no, no, factors)
 
 
-def _init(options, template, state0, start=None, sign=None, warm=None):
+def _init(options, template, state0, start=None, sign=None, warm=True):
     """The loop state of a cold solve from state0, or, where `warm` (a traced bool), of a warm one: a single
     step to lam = 1 from `start`, whose tangent must keep `sign` (the sign of det J at state0, lam = 0), else
     it starts again cold. template: the shapes of the factors (`jax.eval_shape`), carried as zeros until a
