@@ -146,7 +146,7 @@ _COMPILED = {}  # case family -> (run, input paths)
 _CACHE_SIZE = 32
 
 
-def state_shapes(case):
+def _state_shapes(case):
     """The shapes of the solver state (`equilibrium.initial_state`) of `case`, a tuple of
     `jax.ShapeDtypeStruct`s (the `model.State`'s leaves), from an abstract trace: nothing is computed."""
     def state():
@@ -180,15 +180,16 @@ def compiled(case):
             return result, section_strains(model.topology, model.beam, state)
 
         def shapes():
-            return (jax.ShapeDtypeStruct(x.shape, x.dtype), state_shapes(case), jax.ShapeDtypeStruct((), bool))
+            return (jax.ShapeDtypeStruct(x.shape, x.dtype), _state_shapes(case), jax.ShapeDtypeStruct((), bool))
 
         program = cache.stored_program(f"evaluate {key!r}", evaluation, shapes)
         program, (_, cold, _) = program or (jax.jit(evaluation), shapes())
         cold = tuple(np.zeros(a.shape, a.dtype) for a in cold)  # unused: the solve starts from the model
 
         def run(x, start=None):
-            start = cold if start is None else tuple(jax.tree_util.tree_leaves(start))
-            return program(x, start, np.asarray(start is not cold))
+            if start is None:
+                return program(x, cold, np.asarray(False))
+            return program(x, tuple(jax.tree_util.tree_leaves(start)), np.asarray(True))
 
         if len(_COMPILED) >= _CACHE_SIZE:
             _COMPILED.pop(next(iter(_COMPILED)))

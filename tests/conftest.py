@@ -23,7 +23,7 @@ compiler.one_thread()
 # then runs in 13.6 ms instead of 5.2). Results differ in the last bits only (LLVM fuses multiply-adds at the
 # default level).
 # XLA reads XLA_FLAGS once, when JAX's backend starts, here; then XLA_FLAGS is put back, so that the commands
-# and notebook kernels that tests start compile exactly as a user's do.
+# that tests start compile exactly as a user's do (the notebook kernels at -O0: `children_compile_as_tests`).
 TEST_COMPILATION = "--xla_backend_optimization_level=0"
 _flags = os.environ.get("XLA_FLAGS", "")
 os.environ["XLA_FLAGS"] = f"{_flags} {TEST_COMPILATION}".strip()
