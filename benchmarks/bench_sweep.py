@@ -3,7 +3,9 @@ deg at random), `morphjax.sweep` in chunks of 32 points with 1 process (as the l
 for XLA:CPU's pool and OpenBLAS as the `morphjax` command runs, `compiler.one_thread`, and pinned to one core,
 `taskset`), with 2 processes (`jax.distributed` on localhost, one device each; as a user starts them, so
 `initialize` gives each its share of the cores, and with `pin=False`), and with 2 forced host devices in one
-process (`sweep.host_devices(2)`); beside them a Python loop of single solves of the same points, in the
+process (`sweep.host_devices(2)`), and, for the machine's own ceiling, 2 independent processes (each a 1-process
+sweep of half the points pinned to its core, no jax.distributed: the pair's time is the slower one's); beside
+them a Python loop of single solves of the same points, in the
 1-process run. Every configuration runs in fresh processes: the first sweep compiles, then REPEATS more are
 timed and the fastest is the run time (compile time = first - run). A sweep of 256 points takes a second or
 two, and this machine's speed drifts by up to 2x within minutes (single runs of 2026-12-21 gave 1.82x, 1.43x,
@@ -41,7 +43,8 @@ CONFIGS = {"1 process": dict(processes=1, devices=1),
            "1 process, pinned": dict(processes=1, devices=1, pinned=True),
            "2 processes": dict(processes=2, devices=1),
            "2 processes, pin=False": dict(processes=2, devices=1, unpinned=True),
-           "2 host devices": dict(processes=1, devices=2)}
+           "2 host devices": dict(processes=1, devices=2),
+           "2 independent processes": dict(processes=2, devices=1, independent=True)}
 
 
 def points(n):
@@ -59,7 +62,7 @@ def worker(config, n, save, coordinator=None, process_id=0, cache=None, loop=Fal
         compiler.one_thread()
     if CONFIGS[config]["devices"] > 1:
         host_devices(CONFIGS[config]["devices"])
-    if CONFIGS[config]["processes"] > 1:
+    if CONFIGS[config]["processes"] > 1 and not CONFIGS[config].get("independent"):
         initialize(coordinator, CONFIGS[config]["processes"], process_id, timeout=300,
                    pin=not CONFIGS[config].get("unpinned"))
     import jax
@@ -73,6 +76,9 @@ def worker(config, n, save, coordinator=None, process_id=0, cache=None, loop=Fal
         compilation_cache.enable(cache)
     f = case_function(hale.case(alpha=2.0), INPUTS, OUTPUTS, with_status=True)
     x = points(n)
+    independent = CONFIGS[config].get("independent")
+    if independent:  # its half of the points, alone: no jax.distributed, no gather
+        x = np.array_split(x, CONFIGS[config]["processes"])[process_id]
     t0 = time.perf_counter()
     sweep(f, x, chunk_size=CHUNK, progress=False)
     first = time.perf_counter() - t0
@@ -98,8 +104,8 @@ def worker(config, n, save, coordinator=None, process_id=0, cache=None, loop=Fal
         loop = min(loops)
         row |= {"loop_compile_s": first - loop / n, "loop_run_s": loop, "loop_runs_s": loops,
                 "loop_per_point_ms": 1e3 * loop / n}
-    if process_id == 0:
-        np.savez(save, y=y, converged=status.converged)
+    if process_id == 0 or independent:
+        np.savez(f"{save}.{process_id}.npz" if independent else save, y=y, converged=status.converged)
         print(json.dumps(row))
 
 
@@ -115,9 +121,13 @@ def measure(config, n, folder, cache=None, loop=False):
     command = [sys.executable, __file__, "--worker", config, "--points", str(n), "--save", str(save)]
     command += (["--cache", str(cache)] if cache else []) + (["--loop"] if loop else [])
     before = os.getloadavg()
-    pin = (lambda i: ["taskset", "-c", str(i % os.cpu_count())]) if CONFIGS[config].get("pinned") else lambda i: []
+    pinned = CONFIGS[config].get("pinned") or CONFIGS[config].get("independent")
+    pin = (lambda i: ["taskset", "-c", str(i % os.cpu_count())]) if pinned else lambda i: []
     if CONFIGS[config]["processes"] == 1:
         children = [subprocess.Popen(pin(0) + command, stdout=subprocess.PIPE, text=True)]
+    elif CONFIGS[config].get("independent"):
+        children = [subprocess.Popen(pin(i) + command + ["--process-id", str(i)], stdout=subprocess.PIPE, text=True)
+                    for i in range(CONFIGS[config]["processes"])]
     else:
         address = f"localhost:{free_port()}"
         children = [subprocess.Popen(pin(i) + command + ["--coordinator", address, "--process-id", str(i)],
@@ -125,7 +135,17 @@ def measure(config, n, folder, cache=None, loop=False):
     outputs = [c.communicate(timeout=3600)[0] for c in children]
     if any(c.returncode for c in children):
         raise RuntimeError(f"{config}: exit statuses {[c.returncode for c in children]}")
-    row = json.loads(outputs[0].strip().splitlines()[-1])  # the last line: the row (JAX may print before it)
+    # the last line of process 0's output is its row (JAX may print before it); each independent process has one
+    independent = CONFIGS[config].get("independent")
+    rows = [json.loads(out.strip().splitlines()[-1]) for out in (outputs if independent else outputs[:1])]
+    row = rows[0]
+    if independent:  # the pair's time is the slower one's; their outputs in point order
+        parts = [np.load(f"{save}.{i}.npz") for i in range(len(rows))]
+        np.savez(save, **{k: np.concatenate([p[k] for p in parts]) for k in ("y", "converged")})
+        row |= {"compile_s": max(r["compile_s"] for r in rows), "run_s": max(r["run_s"] for r in rows),
+                "runs_s": [max(t) for t in zip(*(r["runs_s"] for r in rows))], "points": n,
+                "converged": sum(r["converged"] for r in rows),
+                "newton_iterations": sum(r["newton_iterations"] for r in rows)}
     return row | {"load_before": list(before), "load_after": list(os.getloadavg())}, save
 
 
@@ -163,11 +183,13 @@ def main(n, out, n_rounds=ROUNDS):
         row["speedup"] = float(np.median([r["1 process"]["run_s"] / r[row["config"]]["run_s"] for r in rounds]))
     ratio = {single: [r[single]["run_s"] / r["2 processes"]["run_s"] for r in rounds]
              for single in ("1 process", "1 process, one thread", "1 process, pinned")}
+    pair = [r["1 process, pinned"]["run_s"] / r["2 independent processes"]["run_s"] for r in rounds]
     report = {"benchmark": f"HALE wing (16 elements), {n} flight points (speed 15-30 m/s, alpha 1-3 deg), chunks of "
                            f"{CHUNK}", "machine": harness.describe(harness.machine()), "rounds": n_rounds,
               "load_average_before": start_load, "load_average_after": list(os.getloadavg()), "outputs": OUTPUTS,
               "rows": rows, "two_processes_over": {k: {"rounds": v, "median": float(np.median(v))}
-                                                   for k, v in ratio.items()}}
+                                                   for k, v in ratio.items()},
+              "independent_pair_over_pinned": {"rounds": pair, "median": float(np.median(pair))}}
     lines = [f"# Sweep benchmark: {report['benchmark']}\n", f"Machine: {report['machine']}; load average (1, 5, 15 "
              f"min) {fmt(start_load)} before, {fmt(report['load_average_after'])} after.\n",
              f"Loop of single solves (1 process, 1 device, round 1): {loop:.2f} ms per point, compile "
@@ -189,7 +211,11 @@ def main(n, out, n_rounds=ROUNDS):
                  f"as the library starts, {over['1 process, one thread']['median']:.2f}x one process with one thread "
                  f"(as the `morphjax` command runs) and {over['1 process, pinned']['median']:.2f}x one process "
                  "pinned to one core; per round: " + "; ".join(
-                     f"{k} {', '.join(f'{v:.2f}' for v in over[k]['rounds'])}" for k in over) + ".")
+                     f"{k} {', '.join(f'{v:.2f}' for v in over[k]['rounds'])}" for k in over) + ". "
+                 f"Two independent processes (each half the points, pinned to its core, no jax.distributed): "
+                 f"{np.median(pair):.2f}x one process pinned to one core (per round "
+                 f"{', '.join(f'{v:.2f}' for v in pair)}), what this machine gives two processes that do not "
+                 "wait for each other.")
     harness.write("sweep", report, lines, out)
 
 
