@@ -121,11 +121,12 @@ def measure(config, n, folder, cache=None, loop=False):
     command = [sys.executable, __file__, "--worker", config, "--points", str(n), "--save", str(save)]
     command += (["--cache", str(cache)] if cache else []) + (["--loop"] if loop else [])
     before = os.getloadavg()
-    pinned = CONFIGS[config].get("pinned") or CONFIGS[config].get("independent")
-    pin = (lambda i: ["taskset", "-c", str(i % os.cpu_count())]) if pinned else lambda i: []
+    independent = CONFIGS[config].get("independent")
+    pin = (lambda i: ["taskset", "-c", str(i % os.cpu_count())]) if CONFIGS[config].get("pinned") or independent \
+        else lambda i: []
     if CONFIGS[config]["processes"] == 1:
         children = [subprocess.Popen(pin(0) + command, stdout=subprocess.PIPE, text=True)]
-    elif CONFIGS[config].get("independent"):
+    elif independent:
         children = [subprocess.Popen(pin(i) + command + ["--process-id", str(i)], stdout=subprocess.PIPE, text=True)
                     for i in range(CONFIGS[config]["processes"])]
     else:
@@ -136,7 +137,6 @@ def measure(config, n, folder, cache=None, loop=False):
     if any(c.returncode for c in children):
         raise RuntimeError(f"{config}: exit statuses {[c.returncode for c in children]}")
     # the last line of process 0's output is its row (JAX may print before it); each independent process has one
-    independent = CONFIGS[config].get("independent")
     rows = [json.loads(out.strip().splitlines()[-1]) for out in (outputs if independent else outputs[:1])]
     row = rows[0]
     if independent:  # the pair's time is the slower one's; their outputs in point order
