@@ -58,11 +58,12 @@ def worker(config, n, save, coordinator=None, process_id=0, cache=None, loop=Fal
     from morphjax import compiler
     from morphjax.sweep import host_devices, initialize, sweep  # (morphjax.sweep is also the function)
 
+    independent = CONFIGS[config].get("independent")  # its share of the points alone: no jax.distributed, no gather
     if CONFIGS[config].get("one_thread"):
         compiler.one_thread()
     if CONFIGS[config]["devices"] > 1:
         host_devices(CONFIGS[config]["devices"])
-    if CONFIGS[config]["processes"] > 1 and not CONFIGS[config].get("independent"):
+    if CONFIGS[config]["processes"] > 1 and not independent:
         initialize(coordinator, CONFIGS[config]["processes"], process_id, timeout=300,
                    pin=not CONFIGS[config].get("unpinned"))
     import jax
@@ -76,8 +77,7 @@ def worker(config, n, save, coordinator=None, process_id=0, cache=None, loop=Fal
         compilation_cache.enable(cache)
     f = case_function(hale.case(alpha=2.0), INPUTS, OUTPUTS, with_status=True)
     x = points(n)
-    independent = CONFIGS[config].get("independent")
-    if independent:  # its half of the points, alone: no jax.distributed, no gather
+    if independent:
         x = np.array_split(x, CONFIGS[config]["processes"])[process_id]
     t0 = time.perf_counter()
     sweep(f, x, chunk_size=CHUNK, progress=False)
