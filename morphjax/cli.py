@@ -2,9 +2,17 @@
 
 Exit status: 0 done (a converged solve), 1 a solve that did not converge (the partial result is still
 written) or a multi-process sweep that lost a process (or jaxlib aborts it: 134), 2 an invalid case or
-command line (a message naming the key, before anything is solved)."""
+command line (a message naming the key, before anything is solved).
+
+The command (`run`) leaves its process with `os._exit` once `main` has returned and its output is flushed:
+Python's teardown would otherwise free JAX's compiled programs and the interpreter's objects one by one,
+0.3-0.4 s of a 2.2-2.9 s repeated `morphjax solve` of the HALE wing (measured 2026-12-22 02:05 UTC, five
+alternating pairs of fresh processes; `benchmarks/bench_startup.py`). Its results are written (atomically,
+`morphjax.io`) and JAX's compilation cache stored before `main` returns. A process of a multi-process sweep
+(`jax.distributed`) exits normally, so that JAX's exit handler shuts the distributed service down."""
 
 import argparse
+import contextlib
 import os
 import sys
 from pathlib import Path
@@ -13,7 +21,7 @@ import numpy as np
 
 from morphjax import compiler
 
-__all__ = ["main"]  # the command; its subcommands are the *_command functions
+__all__ = ["main", "run"]  # the command (`run` is `main` as a process); its subcommands are the *_command functions
 
 
 def _summary(result):
@@ -291,5 +299,18 @@ def main(argv=None):
     return args.func(args)
 
 
+def run(argv=None):
+    """`main` as the `morphjax` command: its exit status, with the process left at once (module docstring)."""
+    code = main(argv)
+    import jax
+
+    if jax.distributed.is_initialized():
+        sys.exit(code)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a closed pipe or stream
+            stream.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -126,7 +126,8 @@ def test_result_file_is_replaced_atomically(tmp_path, monkeypatch):
 
 
 def test_installed_script(tmp_path):
-    """The console script itself (a real subprocess): `validate --help`, `check`, and the clean refusals."""
+    """The console script itself (a real subprocess): `validate --help`, `check`, the clean refusals, and a
+    failed solve's exit status 1, printed summary and partial result."""
     assert SCRIPT.exists(), SCRIPT
     done = subprocess.run([SCRIPT, "validate", "--help"], capture_output=True, text=True, env=ENV, timeout=120)
     assert done.returncode == 0 and "--output" in done.stdout
@@ -137,6 +138,18 @@ def test_installed_script(tmp_path):
         done = subprocess.run([SCRIPT, *args], capture_output=True, text=True, env=ENV, timeout=120)
         assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
         assert len(done.stderr.strip().splitlines()) == 1 and done.stderr.startswith("morphjax: ")
+    # a solve that stops partway, through a pipe (buffered: PYTHONUNBUFFERED unset): the process leaves with
+    # `os._exit` (`cli.run`), so this checks that its exit status, its flushed output and its partial result get out
+    case = json.loads(json.dumps(TINY)) | {"solver": {"steps": 1, "max_iterations": 2}}
+    case["load"][0]["force"] = [0.0, 0.0, 50.0]
+    out = tmp_path / "partial.json"
+    buffered = {k: v for k, v in ENV.items() if k != "PYTHONUNBUFFERED"}
+    done = subprocess.run([SCRIPT, "solve", write(tmp_path / "hard.toml", case), "-o", out], capture_output=True,
+                          text=True, env=buffered, timeout=300)
+    assert done.returncode == 1, done.stderr
+    assert "NOT converged" in done.stdout and done.stdout.rstrip().splitlines()[-1].startswith("  root moment")
+    assert "reached load level" in done.stderr
+    assert json.loads(out.read_text())["converged"] is False
 
 
 CHILD = """
