@@ -21,19 +21,15 @@ tasks (the `morphjax` command does the same for forced host devices asked for in
 and runs on the first device: slower, but it cannot hang). Importing this module changes nothing.
 
 Several processes (one per host on a cluster, or several on one machine): `initialize` starts
-`jax.distributed` (gloo collectives on CPU, jaxlib's default) before anything else uses JAX; `sweep` then
-splits every chunk into contiguous equal shares, one per process, each solved on that process's own devices
-as in one process, and gathers the shares (`process_allgather` of their bytes: one collective per chunk).
-No program spans processes, so a process computes exactly what a single process would, and the only
-cross-process step is the gather, where a dead process shows up as an error (`ProcessLost`) or, where the
-connection was never made, as jax.distributed's heartbeat timeout ending the others. Process 0 alone reads
-and writes the checkpoint (one file, the same format as one process's: the chunks are the same whatever the
-process count, so a sweep interrupted with N processes resumes with any number) and broadcasts the finished
-chunks it holds; every process returns the whole result.
+`jax.distributed` before anything else uses JAX; `sweep` then cuts every chunk into one share per
+process and the processes take the shares from a queue (`morphjax.processes`). Process 0 alone reads
+and writes the checkpoint (the chunks are the same whatever the process count, so a sweep interrupted
+with N processes resumes with any number); every process returns the whole result.
 """
 
 import functools
 import hashlib
+import itertools
 import os
 import re
 import sys
@@ -45,17 +41,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from morphjax.case import CaseError
 from morphjax.io import write_npz
+from morphjax.processes import ProcessLost, broadcast_done, initialize, local_cores, same_sweep, work_queue
 
+# ProcessLost, initialize and local_cores: from morphjax.processes, where they live, and documented here
 __all__ = ["ProcessLost", "host_devices", "host_threads", "initialize", "local_cores", "ordered_points",
            "requested_host_devices", "sharded", "sweep"]
 
 AXIS = "points"
-
-
-class ProcessLost(RuntimeError):
-    """A multi-process sweep lost one of its processes (it died, or never connected)."""
+_SWEEPS = itertools.count()  # this process's multi-process sweeps, numbered alike in every process (their keys)
 
 
 def requested_host_devices():
@@ -83,48 +77,6 @@ def host_devices(n):
     jax.config.update("jax_num_cpu_devices", int(n))  # raises once the backend has started
     if n > 1:
         os.environ.setdefault("NPROC", str(host_threads(n)))
-
-
-def initialize(coordinator, num_processes, process_id, timeout=300, pin=True):
-    """Join a sweep of `num_processes` processes (`jax.distributed.initialize`; process 0 runs the coordinator
-    service on `coordinator`, "HOST:PORT", which every process must reach). Call it before anything starts
-    JAX's backend. timeout (s): how long to wait for all processes to connect, how long a silent process (no
-    heartbeat) is given before it is declared dead (which ends the others), and how long the exit waits for
-    the others. pin: keep this process to its share of the cores (`local_cores`) where all the processes run
-    on this machine; several unpinned processes' XLA:CPU thread pools contend for the same cores
-    (benchmarks/results/sweep.md: 2 processes on 2 cores 0.37x one process unpinned, 2.9x pinned). Raises
-    CaseError for a malformed address or id, ProcessLost when the processes do not all connect in time
-    (jaxlib 0.10 mostly aborts the process itself then: "the JAX distributed service detected fatal errors",
-    status 134)."""
-    host, sep, port = str(coordinator).rpartition(":")
-    if not sep or not host or not port.isdigit():
-        raise CaseError(f"coordinator {coordinator!r}: write HOST:PORT")
-    if num_processes < 1 or not 0 <= process_id < num_processes:
-        raise CaseError(f"process id {process_id} of {num_processes} processes: give 0 <= id < processes")
-    if pin and hasattr(os, "sched_setaffinity"):  # Linux
-        cores = local_cores(host, num_processes, process_id, sorted(os.sched_getaffinity(0)), os.cpu_count())
-        if cores:
-            os.sched_setaffinity(0, cores)  # before the backend starts its threads, which inherit it
-    try:
-        jax.distributed.initialize(coordinator, num_processes, process_id, cluster_detection_method="deactivate",
-                                   initialization_timeout=int(timeout), heartbeat_timeout_seconds=int(timeout),
-                                   shutdown_timeout_seconds=int(timeout))
-    except jax.errors.JaxRuntimeError as exc:
-        raise ProcessLost(f"process {process_id} of {num_processes}: not all processes connected to the "
-                          f"coordinator {coordinator} within {timeout:g} s ({str(exc).splitlines()[0]})") from None
-
-
-def local_cores(host, num_processes, process_id, available, cpu_count):
-    """The cores a process of a sweep keeps (`initialize`): where the coordinator's host is a loopback
-    address (every process is then on this machine) and nobody has restricted the process already (its
-    `available` cores are all `cpu_count`), process i of n gets the i-th of n equal contiguous shares of
-    them; None otherwise (other machines, a launcher's binding such as `srun --cpu-bind`, or fewer cores
-    than processes)."""
-    loopback = host in ("localhost", "::1", "[::1]") or host.startswith("127.")
-    share = len(available) // num_processes
-    if num_processes < 2 or not loopback or len(available) < cpu_count or share < 1:
-        return None
-    return available[process_id * share:(process_id + 1) * share]
 
 
 def _intra_op_threads():
@@ -194,7 +146,8 @@ def sweep(fun, points, chunk_size=None, devices=None, progress=True, checkpoint=
     chunk_size: points per batch (default: all at once); each chunk runs as one sharded, vmapped batch,
     padded with copies of its last point to a multiple of the device count (all processes' devices). With
     several processes (`initialize`), every process calls sweep with the same points and chunk size, solves
-    its share of each chunk on `devices` (default: its own) and returns the whole result. progress: a tqdm
+    the shares of the chunks it takes from the sweep's queue (each chunk one share per process) on `devices`
+    (default: its own) and returns the whole result. progress: a tqdm
     bar over the chunks (process 0's). checkpoint: a .npz path (process 0's); finished chunks are saved there
     after each chunk, and a sweep restarted with the same points and chunk size continues where it stopped.
     Raises ProcessLost when another process of the sweep is lost.
@@ -212,94 +165,54 @@ def sweep(fun, points, chunk_size=None, devices=None, progress=True, checkpoint=
     out_tree = jax.tree_util.tree_structure(shapes)
     key = _fingerprint(leaves, chunk_size)
     if processes > 1:
-        _same_sweep(key, len(devices))
+        same_sweep(key, len(devices))
     done = _load(checkpoint, key) if checkpoint and me == 0 else {}
     if processes > 1:
-        done = _broadcast_done(done, starts, n, jax.tree_util.tree_leaves(shapes))
+        done = broadcast_done(done, starts, n, jax.tree_util.tree_leaves(shapes))
     if done and progress and me == 0:
         resumed = sum(len(done[s][0]) for s in done)
         print(f"sweep: {resumed} of {n} points from the checkpoint {checkpoint}", file=sys.stderr)
     batch = sharded(fun, devices, ordered)
     width = len(devices) * processes
-    for start in tqdm(starts, disable=not progress or me != 0, desc="sweep", unit="chunk"):
-        if start in done:
-            continue
+    leaf_shapes = jax.tree_util.tree_leaves(shapes)
+
+    def share_of(start):
+        """(stop, points per share) of the chunk at start: `processes` shares of a multiple of the devices."""
         stop = min(start + chunk_size, n)
-        share = (stop - start + width - 1) // width * len(devices)  # points per process, a multiple of its devices
+        return stop, (stop - start + width - 1) // width * len(devices)
+
+    def solve_share(start, i):
+        """The outputs (leaves) of share i of the chunk at start, solved on this process's devices."""
+        stop, share = share_of(start)
         pad = share * processes - (stop - start)
         chunk = [np.concatenate([a[start:stop], np.repeat(a[stop - 1:stop], pad, axis=0)]) for a in leaves]
-        mine = [a[me * share:(me + 1) * share] for a in chunk]
-        out = [np.asarray(a) for a in jax.tree_util.tree_leaves(batch(treedef.unflatten(mine)))]
-        if processes > 1:
-            out = _allgather(out, f"the chunk of points {start} to {stop - 1}")
-        done[start] = [a[:stop - start] for a in out]
-        if checkpoint and me == 0:
-            _save(checkpoint, key, done)
+        mine = [a[i * share:(i + 1) * share] for a in chunk]
+        return [np.asarray(a) for a in jax.tree_util.tree_leaves(batch(treedef.unflatten(mine)))]
+
+    def like(start):
+        """Zero arrays shaped like a share's outputs (what `_unpack` reads)."""
+        share = share_of(start)[1]
+        return [np.zeros((share, *a.shape), a.dtype) for a in leaf_shapes]
+
+    pending = [s for s in starts if s not in done]
+    with tqdm(total=len(starts), initial=len(starts) - len(pending), disable=not progress or me != 0, desc="sweep",
+              unit="chunk") as bar:
+        def finish(start, shares):
+            """The chunk at start from its shares' outputs: kept, saved to the checkpoint, counted."""
+            stop = share_of(start)[0]
+            done[start] = [np.concatenate([o[k] for o in shares])[:stop - start] for k in range(len(leaf_shapes))]
+            if checkpoint and me == 0:
+                _save(checkpoint, key, done)
+            bar.update()
+
+        if processes == 1:
+            for start in pending:
+                finish(start, [solve_share(start, 0)])
+        else:
+            work_queue(f"{key}/{next(_SWEEPS)}", pending, processes, solve_share, like, finish)
     stacked = [np.concatenate([done[s][i] for s in starts]) for i in range(out_tree.num_leaves)]
     return out_tree.unflatten(stacked)
 
-
-def _pack(arrays):
-    return np.concatenate([np.ascontiguousarray(a).reshape(-1).view(np.uint8) for a in arrays] or
-                          [np.zeros(0, np.uint8)])
-
-
-def _unpack(data, like):
-    """Arrays shaped and typed as `like`, from their packed bytes."""
-    out, offset = [], 0
-    for a in like:
-        out.append(data[offset:offset + a.nbytes].copy().view(a.dtype).reshape(a.shape))
-        offset += a.nbytes
-    return out
-
-
-def _collective(what, step):
-    """step() (a jax.distributed collective); a failure (another process died) raised as ProcessLost."""
-    try:
-        return step()
-    except jax.errors.JaxRuntimeError as exc:
-        raise ProcessLost(f"process {jax.process_index()} of {jax.process_count()}: lost another process "
-                          f"during {what} (did one die? see its output): {str(exc).splitlines()[0]}") from None
-
-
-def _allgather(arrays, what):
-    """Every process's `arrays` (same shapes everywhere), concatenated along their first axis in process
-    order: one all-gather of their bytes."""
-    from jax.experimental.multihost_utils import process_allgather
-
-    every = _collective(what, lambda: process_allgather(_pack(arrays)))
-    parts = [_unpack(row, arrays) for row in every]
-    return [np.concatenate([p[i] for p in parts]) for i in range(len(arrays))]
-
-
-def _same_sweep(key, devices):
-    """Refuse a multi-process sweep whose processes were given other points, chunk sizes or device counts."""
-    from jax.experimental.multihost_utils import process_allgather
-
-    mine = np.frombuffer(bytes.fromhex(key) + int(devices).to_bytes(4, "little"), np.uint8)
-    every = _collective("the start of the sweep", lambda: process_allgather(mine))
-    other = [i for i, k in enumerate(every) if not np.array_equal(k, mine)]
-    if other:
-        raise CaseError(f"process {jax.process_index()}: processes {other} sweep other points, chunk sizes or "
-                        "device counts than this one: give every process the same case, --vary, --chunk and devices")
-
-
-def _broadcast_done(done, starts, n, shapes):
-    """Process 0's finished chunks {start: [leaves]}, on every process (one broadcast of which chunks, one of
-    their outputs)."""
-    from jax.experimental.multihost_utils import broadcast_one_to_all
-
-    flags = np.array([s in done for s in starts], np.uint8)
-    flags = _collective("the start of the sweep", lambda: broadcast_one_to_all(flags))
-    ends = [*starts[1:], n]
-    chunks = [(s, e) for s, e, f in zip(starts, ends, flags) if f]
-    if not chunks:
-        return {}
-    like = [np.zeros((e - s, *a.shape), a.dtype) for s, e in chunks for a in shapes]
-    data = _pack(done[s][i] for s, _ in chunks for i in range(len(shapes))) if jax.process_index() == 0 \
-        else _pack(like)
-    data = _unpack(_collective("the start of the sweep", lambda: broadcast_one_to_all(data)), like)
-    return {s: data[k * len(shapes):(k + 1) * len(shapes)] for k, (s, _) in enumerate(chunks)}
 
 def _fingerprint(leaves, chunk_size):
     h = hashlib.sha256(str(chunk_size).encode())

@@ -7,9 +7,11 @@ import socket
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -230,3 +232,77 @@ def test_processes_on_one_machine_keep_their_share_of_the_cores():
             assert not set(shares[0]) & set(shares[1]) and sorted(shares[0] + shares[1]) == cores, shares
         else:
             assert shares == [cores, cores]
+
+
+class FakeStore:
+    """jax.distributed's key-value store and barrier, for processes played by threads of this one."""
+
+    def __init__(self, processes):
+        self.data, self.changed = {}, threading.Condition()
+        self.barrier = threading.Barrier(processes)
+
+    def key_value_increment(self, key, increment):
+        with self.changed:
+            self.data[key] = self.data.get(key, 0) + increment
+            return self.data[key]
+
+    def key_value_set_bytes(self, key, value):
+        with self.changed:
+            self.data[key] = value
+            self.changed.notify_all()
+
+    def key_value_try_get_bytes(self, key):
+        with self.changed:
+            if key not in self.data:
+                raise jax.errors.JaxRuntimeError(f"NOT_FOUND: Config key {key} not found.")
+            return self.data[key]
+
+    def blocking_key_value_get_bytes(self, key, timeout_in_ms):
+        with self.changed:
+            assert self.changed.wait_for(lambda: key in self.data, timeout_in_ms / 1e3)
+            return self.data[key]
+
+    def wait_at_barrier(self, name, timeout_in_ms):
+        self.barrier.wait(timeout_in_ms / 1e3)
+
+    def key_value_delete(self, prefix):
+        with self.changed:
+            for key in [k for k in self.data if k.startswith(prefix)]:
+                del self.data[key]
+
+
+def test_the_work_queue_gives_a_faster_process_more_shares():
+    """`processes.work_queue` with two processes (threads here, sharing a store like jax.distributed's), one
+    five times slower per share than the other: every chunk reaches both, whole and in order, the faster one
+    solves more of the shares (with equal shares each would solve 12 of the 24), and the store is left empty."""
+    from morphjax.processes import work_queue
+
+    store, pending, solved = FakeStore(2), list(range(0, 48, 4)), {0: [], 1: []}
+    finished = {0: [], 1: []}
+
+    def process(me, seconds):
+        def solve_share(start, i):
+            time.sleep(seconds)
+            solved[me].append((start, i))
+            return [np.full(2, 10.0 * start + i), np.full((2, 3), float(me))]
+
+        def like(start):
+            return [np.zeros(2), np.zeros((2, 3))]
+
+        work_queue("test", pending, 2, solve_share, like, lambda start, shares: finished[me].append((start, shares)),
+                   client=store, me=me)
+
+    threads = [threading.Thread(target=process, args=(me, seconds)) for me, seconds in ((0, 0.01), (1, 0.05))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert sorted(solved[0] + solved[1]) == [(s, i) for s in pending for i in range(2)]
+    assert len(solved[0]) >= 16, solved  # about 20 of 24 at 5x the speed
+    for me in (0, 1):
+        assert [start for start, _ in finished[me]] == pending
+        for start, shares in finished[me]:
+            assert [list(s[0]) for s in shares] == [[10.0 * start + i] * 2 for i in range(2)]
+            who = [0 if (start, i) in solved[0] else 1 for i in range(2)]
+            assert [s[1][0, 0] for s in shares] == who
+    assert store.data == {}
