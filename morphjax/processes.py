@@ -1,8 +1,8 @@
 """Sweeps over several processes (`jax.distributed`): joining them, and sharing a sweep's work among them.
 
 Several processes (one per host on a cluster, or several on one machine): `initialize` starts
-`jax.distributed` (gloo collectives on CPU, jaxlib's default) before anything else uses JAX; `morphjax.sweep` then
-splits every chunk into contiguous equal shares, one per process, and the processes take the shares from a
+`jax.distributed` (gloo collectives on CPU, jaxlib's default) before anything else uses JAX; `morphjax.sweep`
+then splits every chunk into contiguous equal shares, one per process, and the processes take the shares from a
 queue (`work_queue`: a counter in jax.distributed's key-value store), each solving a share on its own
 devices as in one process and publishing its outputs there; a process that is faster (a quieter core, a
 faster host) solves more shares instead of waiting for the slower one at every chunk. No program spans
@@ -127,7 +127,7 @@ def work_queue(prefix, pending, processes, solve_share, like, finish, client=Non
             return mine[task]
         if wait:
             data = collective(f"the chunk of points from {task[0]}",
-                               lambda: client.blocking_key_value_get_bytes(name(task), WAIT_MS))
+                              lambda: client.blocking_key_value_get_bytes(name(task), WAIT_MS))
         else:
             try:
                 data = client.key_value_try_get_bytes(name(task))
@@ -153,7 +153,7 @@ def work_queue(prefix, pending, processes, solve_share, like, finish, client=Non
     while k < len(tasks):
         mine[tasks[k]] = solve_share(*tasks[k])
         collective(f"the chunk of points from {tasks[k][0]}",
-                    lambda: client.key_value_set_bytes(name(tasks[k]), _pack(mine[tasks[k]]).tobytes()))
+                   lambda: client.key_value_set_bytes(name(tasks[k]), _pack(mine[tasks[k]]).tobytes()))
         if me == 0:
             finish_ready(wait=False)
         k = claim()

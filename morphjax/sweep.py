@@ -147,9 +147,9 @@ def sweep(fun, points, chunk_size=None, devices=None, progress=True, checkpoint=
     padded with copies of its last point to a multiple of the device count (all processes' devices). With
     several processes (`initialize`), every process calls sweep with the same points and chunk size, solves
     the shares of the chunks it takes from the sweep's queue (each chunk one share per process) on `devices`
-    (default: its own) and returns the whole result. progress: a tqdm
-    bar over the chunks (process 0's). checkpoint: a .npz path (process 0's); finished chunks are saved there
-    after each chunk, and a sweep restarted with the same points and chunk size continues where it stopped.
+    (default: its own) and returns the whole result. progress: a tqdm bar over the chunks (process 0's).
+    checkpoint: a .npz path (process 0's); finished chunks are saved there after each chunk, and a sweep
+    restarted with the same points and chunk size continues where it stopped.
     Raises ProcessLost when another process of the sweep is lost.
     """
     from tqdm.auto import tqdm
