@@ -116,15 +116,15 @@ def work_queue(prefix, pending, processes, solve_share, like, finish, client=Non
     client = _client() if client is None else client
     me = jax.process_index() if me is None else me
     tasks = [(start, i) for start in pending for i in range(processes)]
-    mine, left = {}, list(pending)
+    have, left = {}, list(pending)  # the shares' outputs this process holds: its own and those it has read
 
     def name(task):
         return f"morphjax/sweep/{prefix}/{task[0]}/{task[1]}"
 
     def fetch(task, wait):
-        """The outputs of a share: this process's, or read from the store (None where not there yet)."""
-        if task in mine:
-            return mine[task]
+        """The outputs of a share: held, or read from the store (None where not there yet)."""
+        if task in have:
+            return have[task]
         if wait:
             data = collective(f"the chunk of points from {task[0]}",
                               lambda: client.blocking_key_value_get_bytes(name(task), WAIT_MS))
@@ -135,7 +135,8 @@ def work_queue(prefix, pending, processes, solve_share, like, finish, client=Non
                 if "NOT_FOUND" not in str(exc):
                     raise ProcessLost(f"process {me}: lost another process ({str(exc).splitlines()[0]})") from None
                 return None
-        return _unpack(np.frombuffer(data, np.uint8), like(task[0]))
+        have[task] = _unpack(np.frombuffer(data, np.uint8), like(task[0]))
+        return have[task]
 
     def finish_ready(wait):
         """Hand over the chunks whose shares are all there, in order (all of them, waiting, when `wait`)."""
@@ -151,9 +152,9 @@ def work_queue(prefix, pending, processes, solve_share, like, finish, client=Non
 
     k = claim()
     while k < len(tasks):
-        mine[tasks[k]] = solve_share(*tasks[k])
+        have[tasks[k]] = solve_share(*tasks[k])
         collective(f"the chunk of points from {tasks[k][0]}",
-                   lambda: client.key_value_set_bytes(name(tasks[k]), _pack(mine[tasks[k]]).tobytes()))
+                   lambda: client.key_value_set_bytes(name(tasks[k]), _pack(have[tasks[k]]).tobytes()))
         if me == 0:
             finish_ready(wait=False)
         k = claim()

@@ -162,19 +162,18 @@ def sweep(fun, points, chunk_size=None, devices=None, progress=True, checkpoint=
     chunk_size = min(chunk_size or n, n)
     starts = list(range(0, n, chunk_size))
     shapes = jax.eval_shape(fun, treedef.unflatten([a[0] for a in leaves]))
-    out_tree = jax.tree_util.tree_structure(shapes)
+    leaf_shapes, out_tree = jax.tree_util.tree_flatten(shapes)
     key = _fingerprint(leaves, chunk_size)
     if processes > 1:
         same_sweep(key, len(devices))
     done = _load(checkpoint, key) if checkpoint and me == 0 else {}
     if processes > 1:
-        done = broadcast_done(done, starts, n, jax.tree_util.tree_leaves(shapes))
+        done = broadcast_done(done, starts, n, leaf_shapes)
     if done and progress and me == 0:
         resumed = sum(len(done[s][0]) for s in done)
         print(f"sweep: {resumed} of {n} points from the checkpoint {checkpoint}", file=sys.stderr)
     batch = sharded(fun, devices, ordered)
     width = len(devices) * processes
-    leaf_shapes = jax.tree_util.tree_leaves(shapes)
 
     def share_of(start):
         """(stop, points per share) of the chunk at start: `processes` shares of a multiple of the devices."""
