@@ -9,7 +9,7 @@
   one process in alternating rounds (`harness`), OpenBLAS at 1 thread; on a loaded machine the ratios are
   not published.
 - An ordered, warm-started sweep of 64 speeds from 15 to 30 m/s (`morphjax.sweep(..., ordered=True)`: each
-  point from its predecessor's converged state) beside a cold single solve.
+  point from an extrapolation of the converged states before it) beside a cold single solve.
 - Per-point cost of a vmapped sweep over random flight points (speed 15-30 m/s, alpha 1-3 deg) at batch
   sizes 1, 8, 32 and 128, on one device and, in a second process with two forced host devices
   (`XLA_FLAGS=--xla_force_host_platform_device_count=2`), sharded on both cores; each beside a Python loop

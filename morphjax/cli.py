@@ -262,7 +262,7 @@ def main(argv=None):
     p.add_argument("-o", "--output", required=True, help="the CSV file")
     p.add_argument("--checkpoint", help="a .npz file: finished points are kept there and a rerun continues")
     p.add_argument("--ordered", action="store_true",
-                   help="solve the points in order, each warm-started from its predecessor")
+                   help="solve the points in order, each warm-started from an extrapolation of the points before it")
     p.add_argument("--chunk", type=int, default=32, metavar="N",
                    help="points per batch and per checkpoint save (default 32)")
     p.add_argument("--coordinator", metavar="HOST:PORT",

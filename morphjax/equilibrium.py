@@ -13,7 +13,7 @@ from typing import NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 
-from morphjax import aero, implicit, solver
+from morphjax import aero, implicit, linear, solver
 from morphjax.aero import AeroResult
 from morphjax.model import Beam, Loads, State, undeformed_state
 from morphjax.morphing import hinge_system
@@ -274,9 +274,12 @@ def solve(topology, config, params, options=solver.Options(), start=None, warm=T
         equations,
         lambda s, dz, p: update(topology, config, p.beam, s, dz),
         jax.lax.stop_gradient(initial_state(topology, config, params)), jax.lax.stop_gradient(params),
-        characteristic_length(params.beam), options, start, UNLOADED_SIGN, factors=True, warm=warm)
+        characteristic_length(params.beam), options, start, UNLOADED_SIGN, factors=True, warm=warm,
+        residual_only=partial(equations, tangent=False))
+    kind = solver.linear_kind(options)
     state = implicit.root(lambda s, p: equations(s, p, 1.0, tangent=False)[0], partial(state_tangent, topology),
-                          state, params, factors)
+                          state, params, factors, lambda s, p: linear.factor(equations(s, p, 1.0)[1], kind)[0],
+                          status.chord)
     lam = levels(status.load_level, config.staged)[1]
     f_ext, _ = external_forces(params.loads, state)
     if not aerodynamic:

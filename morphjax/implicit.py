@@ -17,37 +17,43 @@ geometric stiffness follows the axial force, EA times the strain, so a 1e-9 m in
 EA = 1e9 N changes it by newtons (measured on the 20-element HALE wing: eps up to 4e-5). One step of iterative
 refinement with the exact J(z) applied as a product, dz += J(z_k)^-1 (-dr - J(z) dz) (J(z) dz: the jvp of r
 along the state tangent of dz, no assembly), leaves eps^2 (the trimmed HALE wing's gradients: within 3e-9 of
-those with J(z) assembled), and changes nothing where J(z_k) = J(z).
+those with J(z) assembled), and changes nothing where J(z_k) = J(z). Where the solve ended with chord
+increments (`solver.Status.chord`: a warm start's factors are of an earlier iterate, eps of order one) the
+rule factors J(z) itself (`jacobian`), only when the state is differentiated.
 """
 
 from functools import partial
 
 import jax
+import jax.numpy as jnp
 
 from morphjax import linear
 
 __all__ = ["root"]
 
 
-def root(residual, tangent, state, params, factors):
+def root(residual, tangent, state, params, factors, jacobian=None, stale=False):
     """The converged `state` of residual(state, params) = 0, differentiable in `params` (any pytree).
 
     residual(state, params) -> r (n,); tangent(state, dz) -> the state's tangent (a pytree like `state`) for
-    an increment dz (n,); factors: `linear.Factors` of J = dr/dz at the state (see the module docstring).
-    The two functions must not capture traced arrays. The derivative is that of the root only if `state` is
-    one (check the solver status)."""
-    state, factors = jax.lax.stop_gradient((state, factors))
-    return _root(residual, tangent, state, params, factors)
+    an increment dz (n,); factors: `linear.Factors` of J = dr/dz at the state (see the module docstring);
+    jacobian: (state, params) -> those factors evaluated, used instead where `stale` (a bool, possibly traced:
+    `solver.Status.chord`). The functions must not capture traced arrays. The derivative is that of the root
+    only if `state` is one (check the solver status)."""
+    state, factors, stale = jax.lax.stop_gradient((state, factors, jnp.asarray(stale)))
+    return _root(residual, tangent, jacobian, state, params, factors, stale)
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def _root(residual, tangent, state, params, factors):
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2))
+def _root(residual, tangent, jacobian, state, params, factors, stale):
     return state
 
 
 @_root.defjvp
-def _root_jvp(residual, tangent, primals, tangents):
-    state, params, factors = primals
+def _root_jvp(residual, tangent, jacobian, primals, tangents):
+    state, params, factors, stale = primals
+    if jacobian is not None:
+        factors = jax.lax.cond(stale, lambda: jacobian(state, params), lambda: factors)
     _, dr = jax.jvp(lambda p: residual(state, p), (params,), (tangents[1],))
     dz = linear.solve(factors, -dr)
     _, jdz = jax.jvp(lambda s: residual(s, params), (state,), (tangent(state, dz),))  # J(z) dz

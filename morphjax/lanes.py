@@ -36,6 +36,13 @@ def queue(init, step, running, outcome, n, init_args, init_batched, step_args, s
     step_batched (trees of bools like them) have the points on their leading axis, the others are shared.
     Returns the outcomes with the points on the leading axis."""
     k = lanes(n)
+    if k == 1:  # one point after the other, each loop unbatched (a lax.cond in it stays a conditional)
+        def one(i):
+            step_i = _point(i, step_args, step_batched)
+            return outcome(jax.lax.while_loop(running, lambda c: step(c, *step_i), init(*_point(i, init_args,
+                                                                                              init_batched))))
+
+        return jax.lax.map(one, jnp.arange(n))
     if k >= n:
         def whole(init_args, step_args):
             return outcome(jax.lax.while_loop(running, lambda c: step(c, *step_args), init(*init_args)))

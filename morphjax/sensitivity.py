@@ -8,13 +8,17 @@ case file's units (degrees for angles). An output is a dotted path into the resu
 of the converged equilibrium (`morphjax.implicit`), never from the Newton iterations.
 """
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from morphjax.case import CaseError, load_case
+from morphjax.model import build_model
 from morphjax.problem import case_value, check_flight, flight_condition, with_values
 from morphjax.result import evaluate
+from morphjax.structure import kinematics
 
 __all__ = ["case_function", "case_value", "jacobian_table", "pick", "value_and_jacobian", "with_values"]
 
@@ -91,6 +95,7 @@ def case_function(source, inputs, outputs, with_status=False):
 
     f = jax.jit(f)
     f.solve = jax.jit(solve)
+    f.extrapolate = jax.jit(partial(kinematics.extrapolate, build_model(case).topology))
     f.x0, f.inputs, f.outputs, f.with_status, f.shapes = x0, inputs, outputs, with_status, shapes
     return f
 

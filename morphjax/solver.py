@@ -10,7 +10,13 @@ constant lam. A step that fails (no convergence within `max_iterations`, a non-f
 tangent, a tangent whose determinant changed sign) is halved and retried; a step that converges in few
 iterations lets the next one grow. A warm start (`solve`'s start, a nearby equilibrium) takes one step to
 lam = 1 from it, and starts again cold when that step fails or its tangent's determinant has another sign than
-the unloaded problem's (another equilibrium branch). The loop is flat (one turn, one Newton iteration;
+the unloaded problem's (another equilibrium branch). A warm step iterates as a chord (simplified Newton)
+method where it can: once a Newton increment is within `CHORD_RADIUS` of the structure's size it reuses
+that iteration's factors while each increment is at most `CHORD_CONTRACTION` of the one before (a residual,
+a solve and an update per iteration, about a third of a Newton iteration on the HALE wing), and factors J
+again where the contraction is poorer (an increment that grew is not applied, and the rest of the step is
+Newton's). From a start that close (an ordered sweep's extrapolation) that is one factorisation per point.
+The loop is flat (one turn, one Newton iteration;
 `_iteration`), and under `jax.vmap` a queue (`lanes.queue`) iterates a few points at a time and refills the lane
 of a point that is done, so points with short and long paths share a batch at the cost of their own paths.
 
@@ -19,7 +25,8 @@ Each iteration factors J once (`morphjax.linear`): dense LU with partial pivotin
 `Options.linear_solver`), substructuring, about O(n) instead of O(n^3); the kind is static, and the sign of
 det J comes with the factorisation. The factors of the last converged step's last J are carried and returned
 (`solve(..., factors=True)`): the implicit-differentiation rule (`implicit.root`) solves with them instead of
-evaluating and factoring J again.
+evaluating and factoring J again; where the converged step ended with chord increments those factors are
+of an earlier iterate (`Status.chord`), and the rule factors J at the state again.
 """
 
 from dataclasses import dataclass
@@ -32,7 +39,14 @@ from jax.custom_batching import custom_vmap
 
 from morphjax import lanes, linear
 
-__all__ = ["ConvergenceError", "Options", "Status", "linear_kind", "require_float64", "solve"]
+__all__ = ["CHORD_CONTRACTION", "CHORD_RADIUS", "ConvergenceError", "Options", "Status", "linear_kind",
+           "require_float64", "solve"]
+
+# a warm step reuses J's factors from an iterate whose Newton increment was within CHORD_RADIUS max(length, 1)
+# (farther, the stiff modes' geometric stiffness changes too much for them to contract), while each increment
+# is at most CHORD_CONTRACTION of the one before
+CHORD_RADIUS = 1e-5
+CHORD_CONTRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -70,6 +84,8 @@ class Status(NamedTuple):
     singular: jnp.ndarray  # bool: a step was refused because the tangent changed sign (det J crossed zero)
     history: jnp.ndarray  # (max_iterations + 1,) residual norms of the last Newton correction
     fallback: jnp.ndarray  # bool: a warm start (`solve`'s start) failed and the solve started again cold
+    chord: jnp.ndarray  # bool: the converged step ended with chord increments (`solve`'s factors: an earlier
+    # iterate's, not within one increment of the state)
 
 
 def linear_kind(options):
@@ -89,6 +105,7 @@ class _Carry(NamedTuple):
     dlam: jnp.ndarray  # current step size
     target: jnp.ndarray  # load level of the current step
     it: jnp.ndarray  # Newton iterations (evaluations) in the current step
+    skipped: jnp.ndarray  # of which chord increments not applied (rejected)
     dz_prev: jnp.ndarray  # |dz|_inf of the previous iteration of the step
     hist: jnp.ndarray  # (max_iterations + 1,) residual norms of the current step
     rn: jnp.ndarray  # ||r|| at the last evaluated state
@@ -100,7 +117,12 @@ class _Carry(NamedTuple):
     cold: object  # the cold start state (where a failed warm start starts again)
     warm: jnp.ndarray  # the current step is a warm start's (one step to lam = 1 from the start state)
     fallback: jnp.ndarray  # a warm start failed
-    factors: object  # `linear.Factors` of J at the end of the last converged step (zeros before it)
+    factors: object  # `linear.Factors` of the last J factored (zeros before the first); at the end of a
+    # converged solve, the last step's
+    sign: jnp.ndarray  # the sign of their determinant
+    chord: jnp.ndarray  # the last iteration reused them (a chord iteration)
+    chords: jnp.ndarray  # the current step may iterate as a chord method (a warm step until an increment grew)
+    fresh: jnp.ndarray  # the next iteration evaluates and factors J
 
 
 def _start(state0, options, factors):
@@ -108,8 +130,8 @@ def _start(state0, options, factors):
     nan = jnp.full(options.max_iterations + 1, jnp.nan)
     zero, inf, no = jnp.array(0), jnp.array(jnp.inf), jnp.array(False)
     dlam = jnp.array(1.0 / options.steps)
-    return _Carry(state0, state0, jnp.array(0.0), dlam, jnp.minimum(dlam, 1.0), zero, inf, nan, inf, zero, zero,
-                  jnp.array(0.0), no, nan, state0, no, no, factors)
+    return _Carry(state0, state0, jnp.array(0.0), dlam, jnp.minimum(dlam, 1.0), zero, zero, inf, nan, inf, zero,
+                  zero, jnp.array(0.0), no, nan, state0, no, no, factors, jnp.array(0.0), no, no, jnp.array(True))
 
 
 def _init(options, template, state0, start=None, sign=None, warm=True):
@@ -122,7 +144,7 @@ def _init(options, template, state0, start=None, sign=None, warm=True):
         return c
     one = jnp.array(1.0)
     return lanes.select(warm, c._replace(state=start, base=start, dlam=one, target=one, sign0=sign,
-                                         warm=jnp.array(True)), c)
+                                         warm=jnp.array(True), chords=jnp.array(True)), c)
 
 
 def _running(options, c):
@@ -130,48 +152,71 @@ def _running(options, c):
     return (c.lam < 1.0) & (c.dlam >= options.min_step) & (c.steps < options.max_steps)
 
 
-def _iteration(residual, update, options, c, params, length):
+def _iteration(residual, residual_only, update, options, c, params, length):
     """One Newton iteration at the current step's load level, and the step's end when it has converged or
     failed.
 
     Converged at a state whose residual or increment is within tolerance (that increment is not applied), or
-    after applying an increment dz_k that quadratic convergence shows to be the last one needed: |dz_k| within
+    after applying an increment dz_k that the contraction shows to be the last one needed: |dz_k| within
     100 tol_dz (the increment test, tol_dz = tol 1e-2 max(length, 1)) and the next one, predicted from the
-    contraction, |dz_k|^3 / |dz_(k-1)|^2 (Newton: |dz_(k+1)| ~ C |dz_k|^2), within tol_dz / 100. That state
-    is the one the confirming iteration would return, without evaluating and factoring its Jacobian. Failed:
-    a non-finite residual or increment, no convergence after `max_iterations` increments, or a stall: the
-    smallest residual of the last `stall_iterations` w iterations is not a tenth of the smallest before them
-    (from the step's second iteration on: the first, the predictor's, starts from the last converged state).
-    Far from its basin Newton wanders with residuals of the same size; a converging step, however zig-zagged
-    by the stiff axial modes of a slender beam, gains more than a factor ten every w = 8 iterations.
+    contraction, within tol_dz / 100: |dz_k|^3 / |dz_(k-1)|^2 after a Newton iteration (|dz_(k+1)| ~ C
+    |dz_k|^2), |dz_k|^2 / |dz_(k-1)| after a chord one (linear, |dz_(k+1)| ~ theta |dz_k|). That state is the
+    one the confirming iteration would return, without evaluating it. Failed: a non-finite residual or
+    increment, no convergence after `max_iterations` iterations, or a stall: the smallest residual of the
+    last `stall_iterations` w iterations is not a tenth of the smallest before them (from the step's second
+    iteration on: the first, the predictor's, starts from the last converged state). Far from its basin
+    Newton wanders with residuals of the same size; a converging step, however zig-zagged by the stiff axial
+    modes of a slender beam, gains more than a factor ten every w = 8 iterations.
+
+    Chord iterations (warm steps, where `residual_only` is given, module docstring): where `c.fresh` is False
+    the residual alone is evaluated (`residual_only`) and solved with the step's last factors. Its increment
+    is applied unless it is over half the one before (theta > 1/2: those factors no longer contract; the rest
+    of the step is Newton's, from the same iterate); theta above `CHORD_CONTRACTION` makes the next
+    iteration a Newton one, and so does a Newton increment over `CHORD_RADIUS` max(length, 1).
 
     At the step's end a converged step whose tangent has another determinant sign than the first converged
     step is refused like a failed one (the path crossed a singular tangent: static divergence, or a limit
     point such as the largest lift a trimmed wing can make; the equilibrium beyond it belongs to another
     branch). A refused step is halved and retried from the last converged state; one that converged within
-    `fast_iterations` doubles the next step.
+    `fast_iterations` increments doubles the next step.
     """
     tol_dz = options.tolerance * 1e-2 * jnp.maximum(length, 1.0)
-    r, J, scale = residual(c.state, params, c.target)
+
+    def newton():
+        r, J, scale = residual(c.state, params, c.target)
+        return (r, scale, *linear.factor(J, linear_kind(options)))
+
+    def chord():
+        r, _, scale = residual_only(c.state, params, c.target)
+        return r, scale, c.factors, c.sign, jnp.array(True)
+
+    r, scale, factors, sign, usable = newton() if residual_only is None else jax.lax.cond(c.fresh, newton, chord)
     rn = jnp.linalg.norm(r)
-    factors, sign, usable = linear.factor(J, linear_kind(options))
     dz = linear.solve(factors, -r)
     dz_inf = jnp.max(jnp.abs(dz), initial=0.0)
     finite = usable & jnp.isfinite(rn) & jnp.all(jnp.isfinite(dz))
-    done = finite & ((rn <= options.tolerance * scale) | (dz_inf <= tol_dz))
-    stop = finite & ~done & (dz_inf <= 1e2 * tol_dz) & (dz_inf**3 <= 1e-2 * tol_dz * c.dz_prev**2)
-    state = lanes.select(done, c.state, update(c.state, dz, params))
+    reused = jnp.array(False) if residual_only is None else ~c.fresh
+    theta = dz_inf / c.dz_prev  # 0 at the step's first iteration (dz_prev = inf)
+    rejected = finite & reused & (theta > 0.5)
+    done = finite & ~rejected & ((rn <= options.tolerance * scale) | (dz_inf <= tol_dz))
+    last = jnp.where(reused, dz_inf**2 <= 1e-2 * tol_dz * c.dz_prev, dz_inf**3 <= 1e-2 * tol_dz * c.dz_prev**2)
+    stop = finite & ~done & ~rejected & (dz_inf <= 1e2 * tol_dz) & last
+    state = lanes.select(done | rejected, c.state, update(c.state, dz, params))
     hist = c.hist.at[c.it].set(rn)
     it = c.it + 1
+    skipped = c.skipped + rejected
     w, k = options.stall_iterations, jnp.arange(hist.size)
     recent = jnp.min(jnp.where((k >= it - w) & (k < it), hist, jnp.inf))
     before = jnp.min(jnp.where((k >= 1) & (k < it - w), hist, jnp.inf))
     stalled = (w > 0) & (it > 2 * w) & ~(recent <= 0.1 * before)
-    going = c._replace(state=state, it=it, dz_prev=dz_inf, hist=hist, rn=rn)
+    chords = c.chords & ~rejected
+    fresh = ~chords | jnp.where(reused, theta > CHORD_CONTRACTION, dz_inf > CHORD_RADIUS * jnp.maximum(length, 1.0))
+    going = c._replace(state=state, it=it, dz_prev=jnp.where(rejected, c.dz_prev, dz_inf), hist=hist, rn=rn,
+                       skipped=skipped, factors=factors, sign=sign, chord=reused, chords=chords, fresh=fresh)
 
     # the step's end
     converged = done | stop
-    increments = it - 1 + stop
+    increments = it - 1 - skipped + stop
     sign0 = jnp.where(converged & (c.sign0 == 0), sign, c.sign0)
     crossed = converged & (sign != sign0)
     ok = converged & ~crossed
@@ -179,21 +224,21 @@ def _iteration(residual, update, options, c, params, length):
     lam = jnp.where(ok, c.target, c.lam)
     dlam = jnp.where(ok, c.dlam * grow, 0.5 * c.dlam)
     base = lanes.select(ok, state, c.base)
-    ended = _start(base, options, lanes.select(ok, factors, c.factors))._replace(
+    ended = _start(base, options, factors)._replace(
         base=base, lam=lam, dlam=dlam, target=jnp.minimum(lam + dlam, 1.0), rn=rn, its=c.its + increments,
         steps=c.steps + 1, sign0=sign0, singular=c.singular | crossed, history=hist, cold=c.cold,
-        fallback=c.fallback)
+        fallback=c.fallback, sign=sign, chord=reused)
     # a warm start that fails (or crosses to another branch) is not halved: the solve starts again cold
-    cold = _start(c.cold, options, c.factors)._replace(rn=rn, its=c.its + increments, steps=c.steps + 1, history=hist,
-                                            fallback=jnp.array(True))
+    cold = _start(c.cold, options, factors)._replace(rn=rn, its=c.its + increments, steps=c.steps + 1, history=hist,
+                                                     fallback=jnp.array(True))
     ended = lanes.select(c.warm & ~ok, cold, ended)
     return lanes.select(converged | ~finite | stalled | (it > options.max_iterations), ended, going)
 
 
 def _outcome(c):
-    """(state at the last converged level, Status, factors of J there) of a finished loop state."""
+    """(state at the last converged level, Status, the last factors of J) of a finished loop state."""
     converged = c.lam >= 1.0
-    status = Status(converged, c.lam, c.its, c.steps, c.rn, c.singular & ~converged, c.history, c.fallback)
+    status = Status(converged, c.lam, c.its, c.steps, c.rn, c.singular & ~converged, c.history, c.fallback, c.chord)
     return c.base, status, c.factors
 
 
@@ -221,7 +266,7 @@ def require_float64():
 
 
 def solve(residual, update, state0, params, length, options=Options(), start=None, sign=None, factors=False,
-          warm=True):
+          warm=True, residual_only=None):
     """Continuation in lam from 0 to 1 (adaptive steps, Newton at each, `_iteration`); returns (state at the
     last converged level, Status). length: a characteristic length (m) for the increment test.
 
@@ -230,13 +275,17 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
     tangent has at state0, lam = 0 (the branch of the cold path): `sign` where the caller knows it, else
     evaluated once, before the loop; otherwise the solve starts again cold from state0 and says so
     (`Status.fallback`). warm: whether to use `start` (a bool, possibly traced: False solves cold, so that one
-    compiled program serves both).
+    compiled program serves both). residual_only: (state, params, lam) -> (r, anything, scale), the residual
+    without its Jacobian, for a warm start's chord iterations (module docstring; a cold solve's program is the
+    same, so that cold and warm-capable programs give the same numbers); without it every iteration is a
+    Newton one.
 
     factors=True: (state, Status, factors), the factors (`linear.Factors`) of the last J the converged solve
     evaluated, J(z_k, params, 1): at the returned state z itself when the last iteration's residual or
     increment was within tolerance, else (convergence predicted from the last increment, `_iteration`) at the
-    iterate before it, |z - z_k|_inf <= tolerance max(length, 1). For `implicit.root`. Zeros when no step
-    converged.
+    iterate before it, |z - z_k|_inf <= tolerance max(length, 1); where the step ended with chord increments
+    (`Status.chord`), at the iterate where J was last factored. For `implicit.root`. When the solve did not
+    converge, of the last J factored (zeros if none).
 
     Under `jax.vmap` the points go through `lanes.queue`: each keeps its own path and its own result. The result
     carries no derivative (the inputs are `stop_gradient`ed; `implicit.root` differentiates the converged
@@ -245,7 +294,8 @@ def solve(residual, update, state0, params, length, options=Options(), start=Non
     # jitted, so that the shapes of its factors, the sign at state0 and the loop's iteration trace it once
     residual = jax.jit(residual)
     zero = jnp.asarray(0.0)  # a load level typed like the loop's
-    step = partial(_iteration, residual, update, options)
+    chord = None if residual_only is None else jax.jit(residual_only)
+    step = partial(_iteration, residual, chord, update, options)
     args = jax.lax.stop_gradient((state0, params, length))
     kind = linear_kind(options)
     template = jax.eval_shape(lambda s, p: linear.factor(residual(s, p, zero)[1], kind)[0], *args[:2])

@@ -46,7 +46,7 @@ from morphjax.processes import ProcessLost, broadcast_done, initialize, local_co
 
 # ProcessLost, initialize and local_cores: from morphjax.processes, where they live, and documented here
 __all__ = ["ProcessLost", "host_devices", "host_threads", "initialize", "local_cores", "ordered_points",
-           "requested_host_devices", "sharded", "sweep"]
+           "path_weights", "requested_host_devices", "sharded", "sweep"]
 
 AXIS = "points"
 _SWEEPS = itertools.count()  # this process's multi-process sweeps, numbered alike in every process (their keys)
@@ -93,28 +93,86 @@ def _intra_op_threads():
 def sharded(fun, devices=None, ordered=False):
     """jit(shard_map(vmap(fun))): a function of a batch of points (leading axis), split evenly across
     `devices` (default: this process's devices); each device solves its share as one vmapped batch, or,
-    ordered, one point after the other, each from its predecessor's state (`ordered_points`). The batch size
-    must be a multiple of the number of devices (`sweep` pads it). Cached: the same fun and devices give the
-    same compiled function."""
+    ordered, one point after the other, each warm-started from the states before it (`ordered_points`). The
+    batch size must be a multiple of the number of devices (`sweep` pads it). Cached: the same fun and
+    devices give the same compiled function."""
     return _sharded(fun, tuple(devices if devices is not None else jax.local_devices()), ordered)
 
 
 def ordered_points(fun, points):
     """fun over a batch of points in order (`case_function`'s f.solve), the first cold, each other one
-    warm-started from the state of the last point before it that converged (of the first, converged or
-    not, until one has). A warm start that fails is redone cold, counted in `status.fallback`. Returns what
-    vmap(fun) would (y, or (y, status) for with_status)."""
+    warm-started from its predecessors: from the state of the last point before it that converged (of the
+    first, converged or not, until one has), or, where fun has `extrapolate` (a `case_function`), from a
+    polynomial extrapolation of the last converged states to the point along the path (`path_weights`, the
+    path parameter the distance between points in input space). Its degree is the one (up to
+    `PATH_POINTS` - 1) that would have predicted the last converged point best (the states' largest change
+    relative to their size), so that a fine, smooth sweep gets a high degree and a coarse one a low
+    degree. On the 64-speed sweep of the HALE wing
+    (bench_sensitivity) the start is then within about 1e-9 m of the equilibrium (degree 6 or 7) and most
+    points take one Newton iteration (`solver`: one within 1e-12 of the span is the last). A warm start
+    that fails is redone cold, counted in `status.fallback`. Returns what vmap(fun) would (y, or (y,
+    status) for with_status)."""
+    leaves = [a.reshape(a.shape[0], -1) for a in jax.tree_util.tree_leaves(points)]
+    flat = jnp.concatenate(leaves, axis=1)
+    t = jnp.concatenate([jnp.zeros(1), jnp.cumsum(jnp.linalg.norm(jnp.diff(flat, axis=0), axis=1))])
+    extrapolate = getattr(fun, "extrapolate", None)
     first = jax.tree_util.tree_map(lambda a: a[0], points)
     y, status, state = fun.solve(first)
+    history = jax.tree_util.tree_map(lambda a: jnp.stack([a] * PATH_POINTS), state)
+    orders = jnp.arange(1, PATH_POINTS + 1)  # points used: degree + 1
+    known = (jnp.full(PATH_POINTS, t[0]), status.converged.astype(int), jnp.array(PATH_POINTS))
 
-    def step(state, point):
-        y, status, new = fun.solve(point, state)
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(status.converged, a, b), new, state), (y, status)
+    def step(carry, point_t):
+        history, (ts, count, order) = carry
+        point, tk = point_t
+        if extrapolate is None:
+            y, status, new = fun.solve(point, jax.tree_util.tree_map(lambda a: a[-1], history))
+        else:
+            weights = jax.vmap(lambda m: path_weights(ts, jnp.minimum(m, count), tk))(orders)
+            starts = extrapolate(history, weights)
+            y, status, new = fun.solve(point, jax.tree_util.tree_map(lambda a: a[order - 1], starts))
+            best = jnp.argmin(jnp.where(orders <= count, _relative_change(starts, new), jnp.inf)) + 1
+            order = jnp.where(status.converged, best, order)
+        pushed = jax.tree_util.tree_map(lambda h, a: jnp.concatenate([h[1:], a[None]]), history, new)
+        history = jax.tree_util.tree_map(lambda a, b: jnp.where(status.converged, a, b), pushed, history)
+        ts = jnp.where(status.converged, jnp.append(ts[1:], tk), ts)
+        count = jnp.where(status.converged, jnp.minimum(count + 1, PATH_POINTS), count)
+        return (history, (ts, count, order)), (y, status)
 
     rest = jax.tree_util.tree_map(lambda a: a[1:], points)
-    _, (ys, statuses) = jax.lax.scan(step, state, rest)
+    _, (ys, statuses) = jax.lax.scan(step, (history, known), (rest, t[1:]))
     y, status = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), (y, status), (ys, statuses))
     return (y, status) if fun.with_status else y
+
+
+def _relative_change(states, state):
+    """max over the leaves of |s_i - state|_inf / |state|_inf for each of the states s_i (leading axis)."""
+    def change(a, b):
+        a, b = a.reshape(a.shape[0], -1), b.reshape(1, -1)
+        return jnp.max(jnp.abs(a - b), axis=1, initial=0.0) / (jnp.max(jnp.abs(b), initial=0.0) + 1e-300)
+
+    return jnp.max(jnp.stack(jax.tree_util.tree_leaves(jax.tree_util.tree_map(change, states, state))), axis=0)
+
+
+PATH_POINTS = 8  # converged states an ordered sweep may extrapolate from (degree at most 7)
+MAX_PATH_STEP = 2.0  # extrapolate at most this many times the last spacing beyond the last known point
+
+
+def path_weights(ts, count, t):
+    """Lagrange weights (k,) that extrapolate the last `count` known points at path parameters ts (k,)
+    (increasing, the last the newest) to t, polynomially of degree count - 1 (at most k - 1); the last
+    point's state alone (weights 0, ..., 0, 1) where t lies more than `MAX_PATH_STEP` spacings beyond the
+    last point (a jump) or a spacing is not positive."""
+    k = ts.shape[0]
+    used = jnp.arange(k) >= k - jnp.clip(count, 1, k)
+    dt = ts[:, None] - ts[None, :]
+    pair = used[:, None] & used[None, :] & ~jnp.eye(k, dtype=bool)
+    ratio = jnp.where(pair, (t - ts[None, :]) / jnp.where(pair, dt, 1.0), 1.0)
+    weights = jnp.where(used, jnp.prod(ratio, axis=1), 0.0)
+    h = ts[-1] - ts[-2]
+    spaced = jnp.all(jnp.where(used[1:] & used[:-1], ts[1:] > ts[:-1], True))
+    near = spaced & (t >= ts[-1]) & ((count < 2) | (t - ts[-1] <= MAX_PATH_STEP * h))
+    return jnp.where(near, weights, jnp.zeros(k).at[-1].set(1.0))
 
 
 @functools.lru_cache(maxsize=32)
@@ -139,7 +197,7 @@ def sweep(fun, points, chunk_size=None, devices=None, progress=True, checkpoint=
     outputs, as numpy arrays.
 
     ordered: the points are a path (e.g. increasing speeds); each device's share of each chunk is solved
-    point after point, each warm-started from its predecessor's converged state (`ordered_points`; fun must
+    point after point, each warm-started from the converged states before it (`ordered_points`; fun must
     be a `case_function`), with the same answers as cold solves (to the solver's tolerance: the shares, and
     so the warm starts, depend on the device and process count) and fewer Newton iterations.
 

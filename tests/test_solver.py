@@ -7,15 +7,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from morphjax import equilibrium, implicit, solver
+from morphjax import equilibrium, implicit, linear, solver
 from morphjax.api import equilibrium_problem, solve_case, solver_options
 from morphjax.case import load_case
 from morphjax.equilibrium import Config, initial_state, residual, structural_params
 from morphjax.model import build_model
+from morphjax.rotations import exp_so3
 from morphjax.sensitivity import case_function, value_and_jacobian
 
+from morphjax.structure import kinematics
 from morphjax.studies import hale
-from morphjax.sweep import sweep
+from morphjax.sweep import path_weights, sweep
 
 STIFFNESS = (1e6, 1e7, 1e8, 1e9, 1e10, 1e12)  # EA = GA_chord = GA_normal (N)
 # (alpha deg, EA): (untrimmed lift N, tip position m) of the 20-element HALE wing, computed with the solver as it
@@ -173,6 +175,89 @@ def test_ordered_sweep_equals_the_unordered_one_in_fewer_iterations():
     y1, J1, _ = jacobian(speeds[3], state)
     close(y1, y0)
     close(J1, J0)
+    # from a point 2e-5 away the warm solve ends with a chord iteration (factors of an earlier iterate): the
+    # implicit rule factors J at the state again, and the Jacobian is the cold one's
+    near = jacobian(speeds[3] * (1.0 + 2e-5))[2]
+    assert bool(f.solve(speeds[3], near)[1].chord)
+    y2, J2, _ = jacobian(speeds[3], near)
+    close(y2, y0)
+    close(J2, J0, rtol=1e-9)
+
+
+def test_an_ordered_sweep_solves_most_points_in_one_newton_iteration():
+    """64 speeds from 15 to 30 m/s (the benchmark's sweep): each start extrapolated from the converged states
+    before it (degree chosen by the last point's prediction) is within a Newton increment of 1e-12 of the span
+    of its equilibrium for most points, which are accepted after one evaluation (measured: 74 iterations for
+    64 points, the first 6 points 20 of them)."""
+    f = case_function(default_case(), ["flight.speed"], ["tip.displacement.2"], with_status=True)
+    _, status = sweep(f, np.linspace(15.0, 30.0, 64)[:, None], progress=False, ordered=True)
+    assert status.converged.all() and not status.fallback.any()
+    assert int(status.iterations[8:].max()) <= 1 and int(status.iterations.sum()) <= 80, status.iterations
+
+
+def test_path_weights_extrapolate_polynomials_exactly():
+    """Lagrange weights of `path_weights` on uneven spacings: exact for polynomials of degree count - 1; the
+    last point alone beyond `MAX_PATH_STEP` spacings, for repeated parameters, or with one known point."""
+    ts = jnp.array([0.0, 0.7, 1.5, 2.0, 2.9, 3.4, 4.0, 4.3])
+    for count in range(1, len(ts) + 1):
+        w = path_weights(ts, count, 4.8)
+        for degree in range(count):
+            np.testing.assert_allclose(w @ ts**degree, 4.8**degree, rtol=1e-12)
+        assert float(w.sum()) == pytest.approx(1.0, rel=1e-12) and np.all(np.asarray(w)[:len(ts) - count] == 0.0)
+    last = np.eye(len(ts))[-1]
+    np.testing.assert_array_equal(path_weights(ts, 8, 4.3 + 2.0 * 0.3 + 1e-9), last)
+    np.testing.assert_array_equal(path_weights(ts.at[-2].set(4.3), 8, 4.5), last)
+    np.testing.assert_array_equal(path_weights(ts, 1, 4.5), last)
+
+
+def test_extrapolated_states_keep_rigid_motions_exact():
+    """A wing turning rigidly about the root at a constant rate, states at uneven times: `kinematics.extrapolate`
+    (rotations in the tangent space at the last state, chords in their node frames) gives the rigid state at
+    a later time exactly, every element keeping its length; extrapolating the positions linearly would stretch
+    the elements by about l (dt omega)^2 / 2."""
+    model = build_model(load_case(default_case()))
+    state = initial_state(model.topology, Config(), structural_params(model.beam, model.loads))
+    axis = np.array([0.3, -0.2, 0.9]) / np.linalg.norm([0.3, -0.2, 0.9])
+
+    def turned(t):
+        Q = exp_so3(0.4 * t * axis)
+        return state._replace(x=(state.x - state.x[0]) @ Q.T + state.x[0], R=Q @ state.R)
+
+    ts = np.array([0.0, 0.5, 1.1, 1.4])
+    states = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *map(turned, ts))
+    predicted = kinematics.extrapolate(model.topology, states, path_weights(jnp.asarray(ts), 4, 1.9))
+    np.testing.assert_allclose(predicted.x, turned(1.9).x, atol=1e-13)
+    np.testing.assert_allclose(predicted.R, turned(1.9).R, atol=1e-14)
+
+
+def test_a_warm_start_iterates_as_a_chord_method_and_the_implicit_rule_refactors():
+    """The cubic from 4e-6 of its root (within `CHORD_RADIUS`): one Newton iteration, then chord iterations with
+    its factors, the cold root within the increment tolerance (Status.chord). The implicit rule given the
+    Jacobian factors J at the root again: dx/dp = 1 / J(x) to round-off. With the stale factors (of the start,
+    4e-6 away) and one refinement step the derivative is off by about eps^2 = (6 x 4e-6 / J)^2 (> 1e-10
+    relative)."""
+    load = jnp.asarray(0.01)
+    root, _ = cubic_root(load)
+    kind = solver.linear_kind(solver.Options())
+
+    def warm(load, start, refactor=True):
+        x, status, factors = solver.solve(cubic, lambda x, dz, p: x + dz, jnp.zeros(1), load, 1.0, start=start,
+                                          sign=1.0, factors=True, residual_only=cubic)
+        jacobian = (lambda s, p: linear.factor(cubic(s, p, 1.0)[1], kind)[0]) if refactor else None
+        return implicit.root(lambda s, p: cubic(s, p, 1.0)[0], lambda s, dz: dz, x, load, factors, jacobian,
+                             status.chord)[0], status
+
+    start = jax.lax.stop_gradient(root) + 4e-6
+    x, status = jax.jit(warm)(load, start)
+    assert bool(status.converged) and bool(status.chord) and not bool(status.fallback)
+    np.testing.assert_allclose(x, root, rtol=0, atol=1e-12)  # both within the increment tolerance
+    exact = float(1.0 / (3.0 * x**2 + 0.1))
+    for refactor, rtol in ((True, 1e-14), (False, None)):
+        dx = jax.jit(jax.grad(lambda p: warm(p, start, refactor)[0]))(load)
+        if rtol:
+            np.testing.assert_allclose(dx, exact, rtol=rtol)
+        else:
+            assert abs(float(dx) / exact - 1.0) > 1e-10
 
 
 def cubic(x, load, lam):

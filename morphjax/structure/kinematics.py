@@ -1,5 +1,6 @@
 """Kinematics of the beam mesh: its spanning tree, the Newton update that keeps the stiff strains of the
-linear increment, and the stress-free shape of a morphed beam (closed form)."""
+linear increment, the extrapolation of states along a path of equilibria, and the stress-free shape of a
+morphed beam (closed form)."""
 
 from functools import lru_cache
 
@@ -7,12 +8,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from morphjax.model import undeformed_state
-from morphjax.rotations import exp_so3, skew
+from morphjax.model import State, undeformed_state
+from morphjax.rotations import exp_so3, log_so3, skew
 from morphjax.structure.assembly import element_frames
 from morphjax.structure.element import local_deformation
 
-__all__ = ["LOCAL_ITERATIONS", "spanning_tree", "stress_free_state", "update"]
+__all__ = ["LOCAL_ITERATIONS", "extrapolate", "spanning_tree", "stress_free_state", "update"]
 
 LOCAL_ITERATIONS = 3  # Newton iterations of the element chords in `update` (quadratic from a 2nd-order guess)
 
@@ -108,6 +109,32 @@ def update(topology, beam, state, dq):
                                  R[e[:, 1]] @ frames[:, 1], beam.l0)
         x = x + jnp.asarray(paths) @ (chord - c - dc)
     return state._replace(x=x, R=R)
+
+
+def extrapolate(topology, states, weights):
+    """The states sum_j w_j s_j of states s_j (a `State` whose leaves have the k states on their leading axis,
+    the last the reference) with weights w (..., k), each row summing to 1 (Lagrange extrapolation along a
+    path of equilibria; leading axes of w lead the result's leaves), formed so that the stiff strains follow
+    the same rule as the soft ones: the rotations in the tangent space at the reference, R = exp(sum_j w_j
+    log(R_j R_ref^T)) R_ref; every element chord in the frame of its first node, c = R_a sum_j w_j R_a,j^T
+    (x_b,j - x_a,j), the positions summed from the clamps along the `spanning_tree` (a fold slave follows its
+    master); multipliers and alpha as they are. Extrapolating the positions themselves would stretch every
+    element that turns, by about its length times the square of the rotation change: large axial forces in a
+    stiff beam."""
+    ref = jax.tree_util.tree_map(lambda a: a[-1], states)
+    w = jnp.asarray(weights)
+    turn = log_so3(states.R @ jnp.swapaxes(ref.R, -1, -2)[None])  # (k, n_nodes, 3)
+    R = exp_so3(jnp.einsum("...j,jni->...ni", w, turn)) @ ref.R
+    lead = w.shape[:-1]
+    x = jnp.broadcast_to(ref.x, lead + ref.x.shape)
+    e = topology.element_nodes
+    if e.shape[0]:
+        local = jnp.einsum("jnki,jnk->jni", states.R[:, e[:, 0]], states.x[:, e[:, 1]] - states.x[:, e[:, 0]])
+        chord = jnp.einsum("...nik,...nk->...ni", R[..., e[:, 0], :, :], jnp.einsum("...j,jni->...ni", w, local))
+        _, paths = spanning_tree(topology)
+        x = x + jnp.einsum("mn,...ni->...mi", jnp.asarray(paths), chord - (ref.x[e[:, 1]] - ref.x[e[:, 0]]))
+    alpha = None if ref.alpha is None else jnp.tensordot(w, states.alpha, axes=(-1, 0))
+    return State(x, R, jnp.tensordot(w, states.mu, axes=(-1, 0)), alpha)
 
 
 def stress_free_state(topology, beam):
