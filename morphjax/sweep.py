@@ -107,11 +107,10 @@ def ordered_points(fun, points):
     path parameter the distance between points in input space). Its degree is the one (up to
     `PATH_POINTS` - 1) that would have predicted the last converged point best (the states' largest change
     relative to their size), so that a fine, smooth sweep gets a high degree and a coarse one a low
-    degree. On the 64-speed sweep of the HALE wing
-    (bench_sensitivity) the start is then within about 1e-9 m of the equilibrium (degree 6 or 7) and most
-    points take one Newton iteration (`solver`: one within 1e-12 of the span is the last). A warm start
-    that fails is redone cold, counted in `status.fallback`. Returns what vmap(fun) would (y, or (y,
-    status) for with_status)."""
+    degree. On the 64-speed sweep of the HALE wing (bench_sensitivity) the start is then within about
+    1e-9 m of the equilibrium (degree 6 or 7) and most points take one Newton iteration (`solver`: a
+    first increment within 1e-10 of the span is the last one). A warm start that fails is redone cold,
+    counted in `status.fallback`. Returns what vmap(fun) would (y, or (y, status) for with_status)."""
     leaves = [a.reshape(a.shape[0], -1) for a in jax.tree_util.tree_leaves(points)]
     flat = jnp.concatenate(leaves, axis=1)
     t = jnp.concatenate([jnp.zeros(1), jnp.cumsum(jnp.linalg.norm(jnp.diff(flat, axis=0), axis=1))])

@@ -158,12 +158,18 @@ def test_a_warm_start_from_far_away_gives_the_cold_answer_or_falls_back():
     assert bool(fallen.status.fallback) and not bool(cold.status.fallback)
 
 
-def test_ordered_sweep_equals_the_unordered_one_in_fewer_iterations():
-    """32 speeds from 15 to 30 m/s: an ordered sweep (each point warm-started from the one before) gives the
+@pytest.fixture(scope="module")
+def of_speed():
+    """The default HALE wing's case function of the flight speed."""
+    return case_function(default_case(), ["flight.speed"], ["tip.displacement.2", "aero.CL", "tip.twist"],
+                         with_status=True)
+
+
+def test_ordered_sweep_equals_the_unordered_one_in_fewer_iterations(of_speed):
+    """32 speeds from 15 to 30 m/s: an ordered sweep (each point warm-started from the ones before) gives the
     unordered sweep's outputs to 1e-8 in fewer Newton iterations in all; the case function's warm Jacobian
-    equals the cold one."""
-    f = case_function(default_case(), ["flight.speed"], ["tip.displacement.2", "aero.CL", "tip.twist"],
-                      with_status=True)
+    equals the cold one, also where the warm solve ended with a chord iteration."""
+    f = of_speed
     speeds = np.linspace(15.0, 30.0, 32)[:, None]
     y, status = sweep(f, speeds, progress=False)
     y_ordered, status_ordered = sweep(f, speeds, progress=False, ordered=True)
@@ -184,13 +190,12 @@ def test_ordered_sweep_equals_the_unordered_one_in_fewer_iterations():
     close(J2, J0, rtol=1e-9)
 
 
-def test_an_ordered_sweep_solves_most_points_in_one_newton_iteration():
+def test_an_ordered_sweep_solves_most_points_in_one_newton_iteration(of_speed):
     """64 speeds from 15 to 30 m/s (the benchmark's sweep): each start extrapolated from the converged states
-    before it (degree chosen by the last point's prediction) is within a Newton increment of 1e-12 of the span
-    of its equilibrium for most points, which are accepted after one evaluation (measured: 74 iterations for
-    64 points, the first 6 points 20 of them)."""
-    f = case_function(default_case(), ["flight.speed"], ["tip.displacement.2"], with_status=True)
-    _, status = sweep(f, np.linspace(15.0, 30.0, 64)[:, None], progress=False, ordered=True)
+    before it (the degree that predicted the last point best) is within a Newton increment of 1e-10 of the
+    span of its equilibrium for most points, accepted after that one increment (measured: 68 iterations for
+    64 points, 14 of them in the first 6; 189 when each point starts from the one before)."""
+    _, status = sweep(of_speed, np.linspace(15.0, 30.0, 64)[:, None], progress=False, ordered=True)
     assert status.converged.all() and not status.fallback.any()
     assert int(status.iterations[8:].max()) <= 1 and int(status.iterations.sum()) <= 80, status.iterations
 
