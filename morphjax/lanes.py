@@ -2,7 +2,8 @@
 point computing meanwhile, so n points whose loops take different numbers of turns (a Newton solve: 1 to 3
 continuation steps, 6 to 50 iterations) cost n times the longest. The queue iterates k = `lanes`(n) points
 in lockstep and gives a finished point's lane to the next point: about the sum of the loops (divided among k
-lanes), with the same result for every point. Generic: it knows the loop only by its four functions."""
+lanes), with the same result for every point; with one lane (a CPU's) it is a `jax.lax.map` of the unbatched
+loop. Generic: it knows the loop only by its four functions."""
 
 import jax
 import jax.numpy as jnp
@@ -14,9 +15,10 @@ def lanes(n):
     """Points iterated at once when a loop runs under `jax.vmap` over n points (`queue`): all n on an
     accelerator, where a batched iteration costs little more than a single one; one on a CPU, where a batched
     iteration costs more per point than a single one (XLA:CPU runs batched LU factorisations and products
-    point after point, with less efficient loops; measured on 2 cores, 32 flight points: 19 ms per point with
-    1 lane, 24 with 2, 28 with 8), so the queue solves the points one after the other inside the compiled
-    program and the parallelism comes from sharding the batch across devices (`morphjax.sweep`)."""
+    point after point, with less efficient loops; measured on 2 cores, 32 flight points of the HALE wing,
+    2026-12-24: 3.3 ms per point with 1 lane, the points one after the other, 3.5 with 4 lanes, 5.3 with
+    32), so the queue solves the points one after the other inside the compiled program and the parallelism
+    comes from sharding the batch across devices (`morphjax.sweep`)."""
     return n if jax.default_backend() != "cpu" else 1
 
 
