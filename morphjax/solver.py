@@ -16,11 +16,11 @@ that iteration's factors while each increment is at most `CHORD_CONTRACTION` of 
 a solve and an update per iteration, about a third of a Newton iteration on the HALE wing), and factors J
 again where the contraction is poorer (an increment that grew is not applied, and the rest of the step is
 Newton's). From a start that close (an ordered sweep's extrapolation) that is one factorisation per point.
-The loop is flat (one turn, one Newton iteration;
-`_iteration`), and under `jax.vmap` a queue (`lanes.queue`) iterates a few points at a time and refills the lane
-of a point that is done, so points with short and long paths share a batch at the cost of their own paths.
+The loop is flat (one turn, one iteration; `_iteration`), and under `jax.vmap` a queue (`lanes.queue`)
+iterates a few points at a time and refills the lane of a point that is done, so points with short and long
+paths share a batch at the cost of their own paths.
 
-Each iteration factors J once (`morphjax.linear`): dense LU with partial pivoting, or, for a chain Jacobian
+Each Newton iteration factors J once (`morphjax.linear`): dense LU with partial pivoting, or, for a chain Jacobian
 (a clamped chain of beam elements without hinges, which the caller knows from the topology:
 `Options.linear_solver`), substructuring, about O(n) instead of O(n^3); the kind is static, and the sign of
 det J comes with the factorisation. The factors of the last converged step's last J are carried and returned
