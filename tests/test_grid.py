@@ -58,6 +58,22 @@ def test_a_grid_of_two_inputs_gives_the_single_solves(case_file, tmp_path, capsy
     assert "6 points, 6 converged" in capsys.readouterr().out
 
 
+def test_an_ordered_sweep_gives_the_unordered_rows_in_fewer_iterations(case_file, tmp_path):
+    """`--ordered` along 10 tip loads: each point warm-started from an extrapolation of the points before it,
+    the same outputs as the unordered sweep (1e-8) in fewer Newton iterations in all."""
+    out = {}
+    for flag in ([], ["--ordered"]):
+        path = tmp_path / f"sweep{len(flag)}.csv"
+        assert cli.main(["sweep", str(case_file), "--vary", "load.0.force.2=0.5:2:10", "--outputs",
+                         "tip.displacement.2", "tip.displacement.1", "-o", str(path), *flag]) == 0
+        out[bool(flag)] = rows(path)
+    for cold, warm in zip(out[False], out[True]):
+        assert warm["converged"] == "true"
+        for name in ("tip.displacement.2", "tip.displacement.1"):
+            assert float(warm[name]) == pytest.approx(float(cold[name]), rel=1e-8)
+    assert sum(int(r["iterations"]) for r in out[True]) < sum(int(r["iterations"]) for r in out[False])
+
+
 @pytest.mark.parametrize("vary, outputs, message", [
     ("load.0.force.2=0:1:0", "tip.displacement.2", "empty range"),
     ("load.0.force.2=0:1", "tip.displacement.2", "START:STOP:N"),
