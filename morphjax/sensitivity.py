@@ -8,8 +8,6 @@ case file's units (degrees for angles). An output is a dotted path into the resu
 of the converged equilibrium (`morphjax.implicit`), never from the Newton iterations.
 """
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -95,7 +93,9 @@ def case_function(source, inputs, outputs, with_status=False):
 
     f = jax.jit(f)
     f.solve = jax.jit(solve)
-    f.extrapolate = jax.jit(partial(kinematics.extrapolate, build_model(case).topology))
+    # the model is built inside the trace (its topology is static): nothing is computed eagerly at creation
+    f.extrapolate = jax.jit(lambda states, weights: kinematics.extrapolate(build_model(case).topology, states,
+                                                                           weights))
     f.x0, f.inputs, f.outputs, f.with_status, f.shapes = x0, inputs, outputs, with_status, shapes
     return f
 
